@@ -137,9 +137,7 @@ class _Gen:
                 a = f"q{i}.popleft()"
             else:
                 b = f"q{i}.popleft()"
-        self._guarded(
-            h, [f"_a = {neg}{a}", f"_b = {b}", f"v{i} = _a if _a {cmp} _b else _b"]
-        )
+        self._guarded(h, [f"_a = {neg}{a}", f"_b = {b}", f"v{i} = _a if _a {cmp} _b else _b"])
 
     def _window(self, f: Always | Eventually, i: int, h: int) -> None:
         lo, hi = window_samples(f.lo, f.hi, self.dt)

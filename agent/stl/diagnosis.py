@@ -24,9 +24,7 @@ class Violation(NamedTuple):
     subformula: Formula
 
 
-def violations(
-    phi: Formula, signals: Mapping[str, ArrayLike], dt: float
-) -> list[Violation]:
+def violations(phi: Formula, signals: Mapping[str, ArrayLike], dt: float) -> list[Violation]:
     """Intervals (seconds, inclusive) responsible for `phi` being violated at time 0."""
     arrays, n = as_trace(phi, signals)
     if n == 0:

@@ -8,6 +8,7 @@ sub-formula is evaluated once.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -34,7 +35,7 @@ class SignalError(ValueError):
     """Signals that cannot be monitored: missing, wrong shape, unequal lengths, NaN."""
 
 
-def pred_robustness(op: str, value: np.ndarray | float, threshold: float) -> np.ndarray | float:
+def pred_robustness(op: str, value: Any, threshold: float) -> Any:
     """Robustness of `value op threshold` (value is the predicate's linear expression)."""
     if op in ("<", "<="):
         return threshold - value
@@ -68,7 +69,9 @@ def as_trace(phi: Formula, signals: Mapping[str, ArrayLike]) -> tuple[dict[str, 
         elif len(arr) != n:
             raise SignalError(f"signal '{name}' has {len(arr)} samples, others have {n}")
         if np.isnan(arr).any():
-            raise SignalError(f"signal '{name}' contains NaN at sample {int(np.isnan(arr).argmax())}")
+            raise SignalError(
+                f"signal '{name}' contains NaN at sample {int(np.isnan(arr).argmax())}"
+            )
         arrays[name] = arr
     if n is None:
         n = max((len(np.asarray(v)) for v in signals.values()), default=0)

@@ -16,6 +16,7 @@ Two implementations with the same semantics: a compiled straight-line function p
 `U` and for unbounded `G`/`F` nested under a temporal operator (documented exceptions: `U`
 finalises with O(window) work; such nested unbounded operators keep their child's values).
 """
+
 from __future__ import annotations
 
 import math
@@ -108,7 +109,7 @@ class OnlineMonitor:
         )
         self.compiled = isinstance(self._impl, CompiledMonitor)
         # bound directly: no delegation cost on the hot path
-        self.update = self._impl.update  # type: ignore[method-assign]
+        self.update = self._impl.update  # type: ignore[method-assign,assignment]
         self._final: float | None = None
         self._last = Verdict(-INF, INF, "undecided")
 

@@ -307,9 +307,7 @@ class _Until(_Op):
         return (best, max(best, min(self.b.range[1], self.runa0)))
 
 
-def build(
-    phi: Formula, ranges: Mapping[str, Interval], dt: float
-) -> tuple[list[_Op], _Op]:
+def build(phi: Formula, ranges: Mapping[str, Interval], dt: float) -> tuple[list[_Op], _Op]:
     """Operators for every distinct sub-formula, children first, and the root."""
     ops: dict[Formula, _Op] = {}
     order: list[_Op] = []

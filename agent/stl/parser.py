@@ -146,7 +146,9 @@ class _ToFormula(Transformer[Any, Formula]):
         if math.isinf(lo):
             raise self._err("an interval's lower bound must be finite", meta)
         if hi < lo:
-            raise self._err(f"empty interval [{lo:g},{hi:g}]: the upper bound is below the lower", meta)
+            raise self._err(
+                f"empty interval [{lo:g},{hi:g}]: the upper bound is below the lower", meta
+            )
         return (lo, hi)
 
     def bound(self, meta: Any, c: list[Token]) -> float:
@@ -205,7 +207,8 @@ def _describe(e: UnexpectedInput, text: str) -> str:
     if isinstance(e, UnexpectedEOF):
         return "formula ends too early"
     if isinstance(e, UnexpectedCharacters):
-        return f"unexpected character {text[e.pos_in_stream]!r}"
+        pos = e.pos_in_stream or 0
+        return f"unexpected character {text[pos]!r}"
     tok = getattr(e, "token", None)
     if tok is not None and tok.type == "$END":
         return "formula ends too early"
@@ -216,7 +219,7 @@ def parse(text: str, definitions: Mapping[str, str | Formula] | None = None) -> 
     """Parse STL text; `definitions` maps names to formulas (or their text) used in place."""
     if not isinstance(text, str):
         raise TypeError(f"formula must be a string, got {type(text).__name__}")
-    defs = _resolve_definitions(definitions or {})
+    defs = resolve_definitions(definitions or {})
     return _parse_one(text, defs)
 
 
@@ -243,7 +246,7 @@ def _parse_one(text: str, defs: Mapping[str, Formula]) -> Formula:
     return result
 
 
-def _resolve_definitions(definitions: Mapping[str, str | Formula]) -> dict[str, Formula]:
+def resolve_definitions(definitions: Mapping[str, str | Formula]) -> dict[str, Formula]:
     """Parse named definitions, each may use the others; cycles are an error."""
     out: dict[str, Formula] = {}
     visiting: list[str] = []
@@ -252,7 +255,7 @@ def _resolve_definitions(definitions: Mapping[str, str | Formula]) -> dict[str, 
         if name in out:
             return out[name]
         if name in visiting:
-            cycle = " -> ".join([*visiting[visiting.index(name):], name])
+            cycle = " -> ".join([*visiting[visiting.index(name) :], name])
             raise STLSyntaxError(f"definitions refer to each other in a cycle: {cycle}", name, 1)
         body = definitions[name]
         if not isinstance(body, str):

@@ -45,7 +45,9 @@ def pred_range(f: Pred, ranges: Mapping[str, Interval]) -> Interval:
     return (-max(abs(lo - c), abs(hi - c)), -near)
 
 
-def static_ranges(phi: Formula, ranges: Mapping[str, Interval], dt: float) -> dict[Formula, Interval]:
+def static_ranges(
+    phi: Formula, ranges: Mapping[str, Interval], dt: float
+) -> dict[Formula, Interval]:
     out: dict[Formula, Interval] = {}
     for f in subformulas(phi):
         out[f] = _range(f, out, ranges, dt)

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Union
 
 CMP_OPS = ("<", "<=", ">", ">=", "==")
 
@@ -122,7 +121,7 @@ class Until:
         return f"({self.left} U[{_num(self.lo)},{_num(self.hi)}] {self.right})"
 
 
-Formula = Union[Const, Pred, Not, And, Or, Implies, Always, Eventually, Until]
+Formula = Const | Pred | Not | And | Or | Implies | Always | Eventually | Until
 Temporal = (Always, Eventually, Until)
 
 
@@ -131,7 +130,9 @@ def _wrap(f: Formula) -> str:
     if isinstance(f, (Const, Not, Always, Eventually)):
         return str(f)
     text = str(f)
-    return text if text.startswith("(") and isinstance(f, (And, Or, Implies, Until)) else f"({text})"
+    return (
+        text if text.startswith("(") and isinstance(f, (And, Or, Implies, Until)) else f"({text})"
+    )
 
 
 def children(f: Formula) -> tuple[Formula, ...]:

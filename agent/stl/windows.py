@@ -12,39 +12,44 @@ import numpy as np
 NEG_INF = -np.inf
 
 
-def _blocked_max(z: np.ndarray, w: int) -> np.ndarray:
-    """max(z[s:s+w]) for every s in 0..len(z)-w (van Herk / Gil-Werman)."""
+def _blocked(z: np.ndarray, w: int, ufunc: np.ufunc, identity: float) -> np.ndarray:
+    """ufunc-reduce of z[s:s+w] for every s in 0..len(z)-w (van Herk / Gil-Werman)."""
     m = len(z)
     nb = -(-m // w)
-    padded = np.full(nb * w, NEG_INF)
+    padded = np.full(nb * w, identity)
     padded[:m] = z
     blocks = padded.reshape(nb, w)
-    prefix = np.maximum.accumulate(blocks, axis=1).ravel()
-    suffix = np.maximum.accumulate(blocks[:, ::-1], axis=1)[:, ::-1].ravel()
-    return np.maximum(suffix[: m - w + 1], prefix[w - 1 : m])
+    prefix = ufunc.accumulate(blocks, axis=1).ravel()
+    suffix = ufunc.accumulate(blocks[:, ::-1], axis=1)[:, ::-1].ravel()
+    out: np.ndarray = ufunc(suffix[: m - w + 1], prefix[w - 1 : m])
+    return out
 
 
-def window_max(x: np.ndarray, lo: int, hi: int | None) -> np.ndarray:
+def _window(x: np.ndarray, lo: int, hi: int | None, ufunc: np.ufunc, identity: float) -> np.ndarray:
     n = len(x)
-    out = np.full(n, NEG_INF)
+    out = np.full(n, identity)
     if lo >= n:
         return out
     shifted = x[lo:]
     ns = len(shifted)
-    if hi is None or hi - lo + 1 >= ns:
-        out[:ns] = np.maximum.accumulate(shifted[::-1])[::-1]
+    if hi is None or hi - lo + 1 >= ns:  # every window reaches the trace end: a suffix scan
+        out[:ns] = ufunc.accumulate(shifted[::-1])[::-1]
         return out
     w = hi - lo + 1
     if w == 1:
         out[:ns] = shifted
         return out
-    z = np.concatenate([shifted, np.full(w - 1, NEG_INF)])
-    out[:ns] = _blocked_max(z, w)
+    z = np.concatenate([shifted, np.full(w - 1, identity)])
+    out[:ns] = _blocked(z, w, ufunc, identity)
     return out
 
 
+def window_max(x: np.ndarray, lo: int, hi: int | None) -> np.ndarray:
+    return _window(x, lo, hi, np.maximum, NEG_INF)
+
+
 def window_min(x: np.ndarray, lo: int, hi: int | None) -> np.ndarray:
-    return -window_max(-x, lo, hi)
+    return _window(x, lo, hi, np.minimum, np.inf)
 
 
 def until_unbounded(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -42,7 +42,7 @@ def formulas(max_depth: int = 4) -> st.SearchStrategy[Formula]:
             st.builds(lambda a, b, i: Until(a, b, *i), children, children, iv),
         )
 
-    return st.recursive(preds, extend, max_leaves=2 ** max_depth).filter(
+    return st.recursive(preds, extend, max_leaves=2**max_depth).filter(
         lambda f: _depth(f) <= max_depth
     )
 
@@ -57,7 +57,9 @@ def _depth(f: Formula) -> int:
 def traces(n_min: int = 2, n_max: int = 40) -> st.SearchStrategy[dict[str, list[float]]]:
     value = st.integers(-4, 4).map(float) | st.floats(-5, 5, allow_nan=False)
     return st.integers(n_min, n_max).flatmap(
-        lambda n: st.fixed_dictionaries({s: st.lists(value, min_size=n, max_size=n) for s in SIGNALS})
+        lambda n: st.fixed_dictionaries(
+            {s: st.lists(value, min_size=n, max_size=n) for s in SIGNALS}
+        )
     )
 
 
@@ -68,7 +70,7 @@ def _iv(lo: float, hi: float) -> str:
 def to_rtamt(f: Formula) -> str:
     """Our syntax tree as rtamt's specification text (unbounded G/F/U with lo > 0 are shifted)."""
     if isinstance(f, Pred):
-        (name, _), = f.terms
+        ((name, _),) = f.terms
         return f"({name} {f.op} {f.threshold!r})"
     if isinstance(f, Not):
         return f"(not {to_rtamt(f.arg)})"

@@ -84,6 +84,9 @@ def test_paper_rules_match_rtamt_at_dt_0_1(text):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         spec.parse()
-        data = {"time": [round(0.1 * i, 10) for i in range(n)], **{k: v.tolist() for k, v in trace.items()}}
+        data = {
+            "time": [round(0.1 * i, 10) for i in range(n)],
+            **{k: v.tolist() for k, v in trace.items()},
+        }
         ref = np.array([v for _, v in spec.evaluate(data)])
     np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-9)

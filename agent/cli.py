@@ -1,0 +1,115 @@
+"""`safenav` command line (typer).
+
+Exit codes: 0 success, 2 invalid input (a rules or config file, an argument), 1 other failure.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from . import __version__
+from .config import ConfigError, load_config
+from .rules import RulesError, RuleSet, load_rules
+
+app = typer.Typer(
+    name="safenav",
+    help="Onboard agent that makes PX4 flight obey operator rules written in STL.",
+    no_args_is_help=True,
+    add_completion=False,
+)
+rules_app = typer.Typer(help="Check and show operator rules files.", no_args_is_help=True)
+config_app = typer.Typer(help="Check agent config files.", no_args_is_help=True)
+bench_app = typer.Typer(help="Benchmarks (results go to docs/BENCHMARKS.md).", no_args_is_help=True)
+app.add_typer(rules_app, name="rules")
+app.add_typer(config_app, name="config")
+app.add_typer(bench_app, name="bench")
+
+DEFAULT_RULES = Path("config/rules.yaml")
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"safenav {__version__}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def main(
+    version: Annotated[
+        bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version.")
+    ] = False,
+) -> None:
+    """safenav: STL-screened, monitored offboard flight for PX4."""
+
+
+def _fail(e: Exception) -> typer.Exit:
+    typer.echo(f"error: {e}", err=True)
+    return typer.Exit(2)
+
+
+@rules_app.command("check")
+def rules_check(file: Annotated[Path, typer.Argument(help="rules YAML file")]) -> None:
+    """Validate a rules file and print each mode's rules."""
+    try:
+        rules = load_rules(file)
+    except RulesError as e:
+        raise _fail(e) from None
+    typer.echo(summary(rules))
+
+
+def summary(rules: RuleSet) -> str:
+    lines = [f"{rules.path}: {len(rules.rules)} rules, {len(rules.modes)} modes, OK"]
+    for mode in rules.modes.values():
+        lines.append("")
+        lines.append(
+            f"mode {mode.name}: speed limit {mode.speed_limit_kph:g} km/h, clearance "
+            f"{mode.clearance_m:g} m, label costs "
+            + ", ".join(f"{k} {v:g}" for k, v in sorted(mode.label_costs.items()))
+        )
+        lines.append(f"  {'id':6} {'kind':5} {'prio':>4}  formula")
+        for s in sorted((*mode.specs, *mode.soft), key=lambda s: (s.priority, s.rule_id)):
+            lines.append(f"  {s.rule_id:6} {s.kind:5} {s.priority:>4}  {s.formula}")
+        dropped = [r.id for r in rules.rules if mode.name not in r.params]
+        if dropped:
+            lines.append(f"  not in this mode: {', '.join(dropped)}")
+    return "\n".join(lines)
+
+
+@config_app.command("check")
+def config_check(file: Annotated[Path, typer.Argument(help="agent YAML file")]) -> None:
+    """Validate an agent config (with SAFENAV_* overrides) and its rules file."""
+    try:
+        cfg = load_config(file)
+        rules = load_rules(cfg.rules_file)
+    except (ConfigError, RulesError) as e:
+        raise _fail(e) from None
+    typer.echo(f"{file}: OK (vehicle {cfg.vehicle.connection_url}, rules {rules.path})")
+
+
+@bench_app.command("stl")
+def bench_stl(
+    rules: Annotated[Path, typer.Option(help="rules file with R1-R4.2")] = DEFAULT_RULES,
+    json_out: Annotated[bool, typer.Option("--json", help="print JSON instead of a table")] = False,
+    quick: Annotated[bool, typer.Option(help="small traces, for a smoke run")] = False,
+    no_rtamt: Annotated[bool, typer.Option("--no-rtamt", help="skip the rtamt references")] = False,
+) -> None:
+    """Offline and online STL robustness of the paper's rules, against rtamt."""
+    from bench import stl
+
+    sizes = (2_000,) if quick else (10_000, 100_000)
+    res = stl.run(
+        rules,
+        sizes=sizes,
+        online_n=2_000 if quick else 20_000,
+        rtamt_online_n=500 if quick else 5_000,
+        with_rtamt=not no_rtamt,
+    )
+    typer.echo(json.dumps(res, indent=2) if json_out else stl.table(res))
+
+
+if __name__ == "__main__":  # pragma: no cover
+    app()

@@ -1,0 +1,178 @@
+"""Agent settings: config/agent.yaml, overridden by SAFENAV_* environment variables.
+
+Nested keys use `__` in variable names: `SAFENAV_VEHICLE__CONNECTION_URL=udpin://0.0.0.0:14550`.
+Relative paths in the file are relative to the file's folder. Errors name the file, the
+line (or the environment variable) and the field, and say what was expected.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, SecretStr, ValidationError, model_validator
+from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
+
+from .yamlio import FileError, from_validation, load_yaml
+
+ENV_PREFIX = "SAFENAV_"
+Positive = Annotated[float, Field(gt=0)]
+
+
+class ConfigError(FileError):
+    """An agent config that cannot be used."""
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class VehicleConfig(_Section):
+    connection_url: Annotated[
+        str, Field(pattern=r"^(udpin|udpout|tcpin|tcpout|serial|raw)://.*")
+    ] = "udpin://0.0.0.0:14540"
+    vehicle_id: Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]+$")] = "safenav-1"
+    connect_timeout_s: Positive = 30.0
+    health_timeout_s: Positive = 60.0
+    takeoff_altitude_m: Annotated[float, Field(gt=0, le=120)] = 5.0
+
+
+class RatesConfig(_Section):
+    control_hz: Annotated[float, Field(ge=20, le=200)] = 20.0
+    perception_hz: Annotated[float, Field(gt=0, le=60)] = 5.0
+    planning_hz: Annotated[float, Field(gt=0, le=50)] = 2.0
+    monitor_dt_s: Annotated[float, Field(gt=0, le=1)] = 0.1
+
+
+class CameraConfig(_Section):
+    source: int | str = "http://127.0.0.1:8554/stream.mjpg"
+    width_px: Annotated[int, Field(ge=16, le=8192)] = 352
+    height_px: Annotated[int, Field(ge=16, le=8192)] = 352
+    fx_px: Positive = 300.0
+    fy_px: Positive = 300.0
+    cx_px: float | None = None  # default: image centre
+    cy_px: float | None = None
+    pitch_deg: Annotated[float, Field(ge=0, le=90)] = 60.0  # below the horizon; 90 = nadir
+    forward_m: float = 0.0
+    right_m: float = 0.0
+    down_m: float = 0.0
+    reconnect_backoff_s: Positive = 0.5
+    stale_after_s: Positive = 2.0
+
+
+class SegmenterConfig(_Section):
+    backend: Literal["clipseg", "color"] = "color"
+    model: str = "CIDAS/clipseg-rd64-refined"
+    threads: Annotated[int, Field(ge=1, le=64)] = 2
+    dtype: Literal["fp32", "bf16"] = "fp32"
+    background_prompt: str | None = None
+
+
+class MapConfig(_Section):
+    size_m: Annotated[float, Field(gt=0, le=2000)] = 100.0
+    resolution_m: Annotated[float, Field(gt=0, le=5)] = 0.25
+    origin_north_m: float = -50.0
+    origin_east_m: float = -50.0
+    decay_per_s: Annotated[float, Field(ge=0)] = 0.0
+    unknown_cost_per_m: Annotated[float, Field(ge=0)] = 2.0
+
+
+class ModesConfig(_Section):
+    low_battery_percent: Annotated[float, Field(gt=0, lt=100)] = 30.0
+    dwell_s: Annotated[float, Field(ge=0)] = 2.0
+    hysteresis_percent: Annotated[float, Field(ge=0, le=20)] = 2.0
+    use_px4_warning: bool = True
+
+
+class MqttConfig(_Section):
+    enabled: bool = False
+    host: str = "127.0.0.1"
+    port: Annotated[int, Field(ge=1, le=65535)] = 1883
+    username: str | None = None
+    password: SecretStr | None = None
+    tls: bool = False
+    ca_file: Path | None = None
+    topic_prefix: Annotated[str, Field(pattern=r"^[A-Za-z0-9_/-]+$")] = "safenav"
+    status_hz: Positive = 2.0
+
+
+class LoggingConfig(_Section):
+    level: Literal["debug", "info", "warning", "error"] = "info"
+    json_output: bool | None = None  # None: JSON lines unless stderr is a terminal
+
+
+class AgentConfig(BaseSettings):
+    model_config = SettingsConfigDict(
+        env_prefix=ENV_PREFIX, env_nested_delimiter="__", extra="forbid", case_sensitive=False
+    )
+
+    rules_file: Path = Path("rules.yaml")
+    output_dir: Path = Path("../out")
+    goal_north_east_m: tuple[float, float] | None = None
+    vehicle: VehicleConfig = VehicleConfig()
+    rates: RatesConfig = RatesConfig()
+    camera: CameraConfig = CameraConfig()
+    segmenter: SegmenterConfig = SegmenterConfig()
+    map: MapConfig = MapConfig()
+    modes: ModesConfig = ModesConfig()
+    mqtt: MqttConfig = MqttConfig()
+    logging: LoggingConfig = LoggingConfig()
+
+    @model_validator(mode="after")
+    def _camera_centre(self) -> AgentConfig:
+        cam = self.camera
+        if cam.cx_px is None:
+            cam.cx_px = cam.width_px / 2.0
+        if cam.cy_px is None:
+            cam.cy_px = cam.height_px / 2.0
+        return self
+
+    @classmethod
+    def settings_customise_sources(
+        cls,
+        settings_cls: type[BaseSettings],
+        init_settings: PydanticBaseSettingsSource,
+        env_settings: PydanticBaseSettingsSource,
+        dotenv_settings: PydanticBaseSettingsSource,
+        file_secret_settings: PydanticBaseSettingsSource,
+    ) -> tuple[PydanticBaseSettingsSource, ...]:
+        # environment variables override the file's values
+        return (env_settings, init_settings)
+
+
+def load_config(path: str | Path | None) -> AgentConfig:
+    """Load the YAML file (or only defaults + environment when path is None)."""
+    data: dict[str, Any] = {}
+    base = Path.cwd()
+    marks = None
+    if path is not None:
+        raw, marks = load_yaml(path, ConfigError)
+        if raw is None:
+            raw = {}
+        if not isinstance(raw, dict):
+            raise ConfigError(path, marks.line(()), "", "the file must be a mapping of settings")
+        data = raw
+        base = Path(path).resolve().parent
+    try:
+        cfg = AgentConfig(**data)
+    except ValidationError as e:
+        err = e.errors()[0]
+        loc = tuple(err["loc"])
+        env = ENV_PREFIX + "__".join(str(p).upper() for p in loc)
+        from_env = {k.upper() for k in os.environ}
+        if env in from_env or ENV_PREFIX + str(loc[0]).upper() in from_env or marks is None:
+            raise ConfigError(
+                "environment", None, env, f"{err['msg']}; got {err.get('input')!r}"
+            ) from None
+        raise from_validation(e, path or "<defaults>", marks, ConfigError) from None
+    for name in ("rules_file", "output_dir"):
+        p = getattr(cfg, name)
+        if not p.is_absolute():
+            setattr(cfg, name, (base / p).resolve())
+    return cfg
+
+
+def env_overrides() -> dict[str, str]:
+    """The SAFENAV_* variables in effect (for logging at start-up)."""
+    return {k: v for k, v in os.environ.items() if k.startswith(ENV_PREFIX)}

@@ -1,0 +1,1 @@
+"""Benchmarks run by `safenav bench ...`; results are recorded in docs/BENCHMARKS.md."""

@@ -1,0 +1,71 @@
+"""The `safenav` command: version, rules check (exit 0 / exit 2 without a traceback)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+from agent import __version__
+from agent.cli import app
+
+ROOT = Path(__file__).resolve().parents[2]
+runner = CliRunner()
+
+
+def test_version():
+    r = runner.invoke(app, ["--version"])
+    assert r.exit_code == 0 and __version__ in r.output
+
+
+def test_rules_check_prints_both_modes():
+    r = runner.invoke(app, ["rules", "check", str(ROOT / "config" / "rules.yaml")])
+    assert r.exit_code == 0, r.output
+    assert "mode normal: speed limit 5 km/h, clearance 1 m" in r.output
+    assert "mode low_battery: speed limit 3 km/h, clearance 2 m" in r.output
+    assert "F[0,3]" in r.output and "not in this mode: R5" in r.output
+
+
+def test_rules_check_bad_file_exits_2_without_traceback(tmp_path):
+    bad = tmp_path / "rules.yaml"
+    bad.write_text(
+        (ROOT / "config" / "rules.yaml").read_text().replace("kind: hard", "kind: firm", 1)
+    )
+    proc = subprocess.run(
+        [sys.executable, "-m", "agent.cli", "rules", "check", str(bad)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert f"{bad}:" in proc.stderr and "rules[0].kind" in proc.stderr
+
+
+def test_config_check():
+    r = runner.invoke(app, ["config", "check", str(ROOT / "config" / "agent.yaml")])
+    assert r.exit_code == 0, r.output
+    assert "udpin://0.0.0.0:14540" in r.output
+
+
+def test_bench_stl_quick_json():
+    import json
+
+    r = runner.invoke(
+        app,
+        [
+            "bench",
+            "stl",
+            "--quick",
+            "--no-rtamt",
+            "--json",
+            "--rules",
+            str(ROOT / "config" / "rules.yaml"),
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    res = json.loads(r.output)
+    assert {x["rule"] for x in res["rules"]} == {"R1", "R2", "R3", "R4.1", "R4.2"}
+    assert all(x["online_p50_us"] > 0 for x in res["rules"])
