@@ -1,0 +1,134 @@
+"""Trajectory tracking -> velocity setpoints, the safety shield, and the stale guard. Pure.
+
+The tracker adds position-error feedback to the trajectory's feed-forward velocity and closes
+the loop on altitude (velocity-only offboard with zero vertical speed drifts on PX4). Every
+setpoint then passes the shield: finite values only, horizontal speed strictly under the
+active mode's limit with a margin, bounded vertical speed and acceleration.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .estimation import Estimate
+from .link import VelocitySetpoint
+from .planning.trajectory import Trajectory
+
+KPH = 1 / 3.6
+
+
+@dataclass(frozen=True)
+class TrackerGains:
+    kp_pos_per_s: float = 0.8
+    kp_alt_per_s: float = 1.0
+    max_correction_m_s: float = 0.6
+
+
+def track(
+    traj: Trajectory, t_rel_s: float, est: Estimate, gains: TrackerGains, last_yaw_deg: float
+) -> VelocitySetpoint:
+    """Velocity setpoint to follow `traj` at `t_rel_s` from estimate `est`."""
+    ref_pos, ref_vel = traj.sample(t_rel_s)
+    err = ref_pos - np.array(est.pos_ned_m[:2])
+    corr = gains.kp_pos_per_s * err
+    norm = float(np.linalg.norm(corr))
+    if norm > gains.max_correction_m_s:
+        corr *= gains.max_correction_m_s / norm
+    vn, ve = (ref_vel + corr).tolist()
+    vd = gains.kp_alt_per_s * (traj.down_m - est.pos_ned_m[2])
+    speed_ref = math.hypot(ref_vel[0], ref_vel[1])
+    yaw = math.degrees(math.atan2(ref_vel[1], ref_vel[0])) if speed_ref > 0.1 else last_yaw_deg
+    return VelocitySetpoint(vn, ve, vd, yaw)
+
+
+def hold_altitude(
+    down_m: float, est: Estimate, gains: TrackerGains, yaw_deg: float
+) -> VelocitySetpoint:
+    """Zero horizontal velocity, altitude held: the setpoint while waiting for a plan."""
+    return VelocitySetpoint(0.0, 0.0, gains.kp_alt_per_s * (down_m - est.pos_ned_m[2]), yaw_deg)
+
+
+@dataclass(frozen=True)
+class ShieldLimits:
+    speed_limit_kph: float
+    margin: float = 0.1  # keep horizontal speed under (1 - margin) * limit
+    max_vertical_m_s: float = 1.0
+    max_accel_m_s2: float = 1.5
+
+    @property
+    def max_horizontal_m_s(self) -> float:
+        return self.speed_limit_kph * KPH * (1.0 - self.margin)
+
+
+@dataclass
+class Shield:
+    """Every setpoint passes here before the vehicle; `events` counts what was changed."""
+
+    limits: ShieldLimits
+    last: VelocitySetpoint = field(default_factory=VelocitySetpoint.zero)
+    events: dict[str, int] = field(default_factory=dict)
+
+    def _note(self, what: str) -> None:
+        self.events[what] = self.events.get(what, 0) + 1
+
+    def apply(self, sp: VelocitySetpoint, dt_s: float) -> tuple[VelocitySetpoint, list[str]]:
+        """The setpoint made safe, and what was changed (empty when it passed untouched)."""
+        notes: list[str] = []
+        values = (sp.north_m_s, sp.east_m_s, sp.down_m_s, sp.yaw_deg)
+        if not all(math.isfinite(v) for v in values):
+            self._note("non_finite")
+            notes.append(f"non-finite setpoint {values} replaced by zero velocity")
+            sp = VelocitySetpoint.zero(self.last.yaw_deg)
+        vn, ve, vd = sp.north_m_s, sp.east_m_s, sp.down_m_s
+        h = math.hypot(vn, ve)
+        cap = self.limits.max_horizontal_m_s
+        if h > cap:
+            self._note("speed")
+            notes.append(f"horizontal speed {h:.2f} m/s clamped to {cap:.2f}")
+            vn, ve = vn * cap / h, ve * cap / h
+        vmax = self.limits.max_vertical_m_s
+        if abs(vd) > vmax:
+            self._note("vertical")
+            notes.append(f"vertical speed {vd:.2f} m/s clamped to {vmax:.2f}")
+            vd = math.copysign(vmax, vd)
+        step = max(dt_s, 1e-3)
+        dv = (vn - self.last.north_m_s, ve - self.last.east_m_s, vd - self.last.down_m_s)
+        mag = math.sqrt(sum(x * x for x in dv))
+        if mag > self.limits.max_accel_m_s2 * step:
+            self._note("accel")
+            notes.append(f"acceleration {mag / step:.2f} m/s^2 limited")
+            k = self.limits.max_accel_m_s2 * step / mag
+            vn = self.last.north_m_s + dv[0] * k
+            ve = self.last.east_m_s + dv[1] * k
+            vd = self.last.down_m_s + dv[2] * k
+        out = VelocitySetpoint(vn, ve, vd, sp.yaw_deg)
+        self.last = out
+        return out, notes
+
+    def set_limits(self, limits: ShieldLimits) -> None:
+        """A stricter mode applies at once (the acceleration limit still shapes the change)."""
+        self.limits = limits
+
+
+@dataclass(frozen=True)
+class StaleGuard:
+    """Ages beyond which the agent commands hold itself (MAVSDK would otherwise resend the
+    last setpoint for ever: MAVSDK-Python issues #374 and #741)."""
+
+    control_s: float = 0.5
+    estimate_s: float = 0.5
+    plan_s: float = 5.0
+
+    def check(
+        self, now_s: float, control_t_s: float, estimate_t_s: float, plan_t_s: float | None = None
+    ) -> str | None:
+        if now_s - control_t_s > self.control_s:
+            return f"control loop stale for {now_s - control_t_s:.2f} s"
+        if now_s - estimate_t_s > self.estimate_s:
+            return f"state estimate stale for {now_s - estimate_t_s:.2f} s"
+        if plan_t_s is not None and now_s - plan_t_s > self.plan_s:
+            return f"plan stale for {now_s - plan_t_s:.2f} s"
+        return None

@@ -1,0 +1,147 @@
+"""State estimate: a filterpy Kalman filter, constant-velocity model in NED, fed by position
+and velocity telemetry.
+
+Rejected (and counted, with the reason): non-finite samples, samples older than the estimate
+(out of order or late), and outliers whose normalised innovation squared (NIS) exceeds the
+chi-square gate. After `reset_after` consecutive rejections the filter re-initialises from
+the newest sample, so a real jump (a GPS reset) cannot lock the estimate out for ever.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.common import Q_discrete_white_noise
+from filterpy.kalman import KalmanFilter
+from scipy.linalg import block_diag
+from scipy.stats import chi2
+
+from .link import StateSample
+
+
+@dataclass(frozen=True)
+class Estimate:
+    t_s: float
+    pos_ned_m: tuple[float, float, float]
+    vel_ned_m_s: tuple[float, float, float]
+    cov: np.ndarray  # 6x6 over (n, e, d, vn, ve, vd)
+
+    @property
+    def speed_m_s(self) -> float:
+        """Horizontal ground speed."""
+        return math.hypot(self.vel_ned_m_s[0], self.vel_ned_m_s[1])
+
+    @property
+    def speed_kph(self) -> float:
+        return self.speed_m_s * 3.6
+
+    @property
+    def pos_std_m(self) -> float:
+        return float(math.sqrt(max(0.0, np.trace(self.cov[:3, :3]) / 3)))
+
+
+@dataclass(frozen=True)
+class Update:
+    accepted: bool
+    reason: str = ""
+    nis: float = math.nan
+
+
+class StateEstimator:
+    """`update(sample)` folds in a telemetry sample; `predict_at(t)` extrapolates."""
+
+    def __init__(
+        self,
+        accel_noise_m_s2: float = 2.0,
+        pos_std_m: float = 0.1,
+        vel_std_m_s: float = 0.1,
+        gate_probability: float = 0.9999,
+        reset_after: int = 15,
+    ) -> None:
+        self.q = accel_noise_m_s2
+        self.R = np.diag([pos_std_m**2] * 3 + [vel_std_m_s**2] * 3)
+        self.gate = float(chi2.ppf(gate_probability, df=6))
+        self.reset_after = reset_after
+        self.kf: KalmanFilter | None = None
+        self.t_s = -math.inf
+        self.rejected: dict[str, int] = {}
+        self._streak = 0
+
+    @staticmethod
+    def _F(dt: float) -> np.ndarray:
+        F = np.eye(6)
+        F[0:3, 3:6] = dt * np.eye(3)
+        return F
+
+    def _Q(self, dt: float) -> np.ndarray:
+        q = Q_discrete_white_noise(dim=2, dt=dt, var=self.q**2)  # (pos, vel) of one axis
+        full = block_diag(q, q, q)  # ordered (n, vn, e, ve, d, vd)
+        order = [0, 2, 4, 1, 3, 5]
+        return np.asarray(full[np.ix_(order, order)])
+
+    def _init(self, s: StateSample) -> None:
+        kf = KalmanFilter(dim_x=6, dim_z=6)
+        kf.x = np.array([s.north_m, s.east_m, s.down_m, s.north_m_s, s.east_m_s, s.down_m_s])
+        kf.P = self.R.copy() * 4.0
+        kf.H = np.eye(6)
+        kf.R = self.R.copy()
+        self.kf = kf
+        self.t_s = s.t_s
+        self._streak = 0
+
+    def _reject(self, reason: str, nis: float = math.nan) -> Update:
+        key = reason.split(":")[0]
+        self.rejected[key] = self.rejected.get(key, 0) + 1
+        self._streak += 1
+        return Update(False, reason, nis)
+
+    def update(self, s: StateSample) -> Update:
+        if not s.finite or not math.isfinite(s.t_s):
+            return self._reject("non-finite sample")
+        if self.kf is None:
+            self._init(s)
+            return Update(True, "initialised")
+        if s.t_s < self.t_s:
+            return self._reject(f"late sample: {self.t_s - s.t_s:.3f} s older than the estimate")
+        dt = s.t_s - self.t_s
+        if dt > 0:
+            self.kf.predict(F=self._F(dt), Q=self._Q(dt))
+            self.t_s = s.t_s
+        z = np.array([s.north_m, s.east_m, s.down_m, s.north_m_s, s.east_m_s, s.down_m_s])
+        y = z - self.kf.x
+        S = self.kf.P + self.R
+        nis = float(y @ np.linalg.solve(S, y))
+        if nis > self.gate:
+            if self._streak + 1 >= self.reset_after:
+                self._init(s)
+                self.rejected["reset"] = self.rejected.get("reset", 0) + 1
+                return Update(True, "reset after repeated outliers", nis)
+            return self._reject(f"outlier: NIS {nis:.1f} > {self.gate:.1f}", nis)
+        self.kf.update(z)
+        self._streak = 0
+        return Update(True, "", nis)
+
+    @property
+    def ready(self) -> bool:
+        return self.kf is not None
+
+    def predict_at(self, t_s: float) -> Estimate:
+        """The estimate extrapolated to t_s (never before the last update)."""
+        if self.kf is None:
+            raise RuntimeError("no estimate yet: no valid telemetry received")
+        dt = max(0.0, t_s - self.t_s)
+        F = self._F(dt)
+        x = F @ self.kf.x
+        P = F @ self.kf.P @ F.T + (self._Q(dt) if dt > 0 else 0.0)
+        return Estimate(
+            max(t_s, self.t_s),
+            (float(x[0]), float(x[1]), float(x[2])),
+            (float(x[3]), float(x[4]), float(x[5])),
+            np.asarray(P),
+        )
+
+    @property
+    def estimate(self) -> Estimate:
+        return self.predict_at(self.t_s)

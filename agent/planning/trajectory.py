@@ -1,0 +1,133 @@
+"""Time parameterisation: a path becomes a trajectory the controller can track.
+
+Speeds stay under the cap, accelerations under the limit (forward/backward passes over arc
+length), the trajectory starts and ends at rest, and it comes to a full stop for the given
+duration at each stop point (rule 4.2), decelerating into it (rule 4.1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Samples every `dt_s`: time from start, horizontal position and velocity (NED)."""
+
+    t_s: np.ndarray  # (k,)
+    pos_ne_m: np.ndarray  # (k, 2)
+    vel_ne_m_s: np.ndarray  # (k, 2)
+    down_m: float  # altitude to hold (NED down, negative above home)
+    stops: tuple[tuple[float, float], ...] = ()  # (t_start, t_end) of each full stop
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t_s[-1]) if len(self.t_s) else 0.0
+
+    @property
+    def end_ne_m(self) -> np.ndarray:
+        return np.asarray(self.pos_ne_m[-1])
+
+    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Reference position and velocity at time t (clamped to the ends)."""
+        t = min(max(t, 0.0), self.duration_s)
+        pos = np.array([np.interp(t, self.t_s, self.pos_ne_m[:, i]) for i in range(2)])
+        vel = np.array([np.interp(t, self.t_s, self.vel_ne_m_s[:, i]) for i in range(2)])
+        return pos, vel
+
+    @property
+    def speed_m_s(self) -> np.ndarray:
+        return np.hypot(self.vel_ne_m_s[:, 0], self.vel_ne_m_s[:, 1])
+
+
+def parameterise(
+    path_ne_m: np.ndarray,
+    speed_m_s: float,
+    accel_m_s2: float,
+    down_m: float,
+    dt_s: float = 0.1,
+    stops: tuple[tuple[int, float], ...] = (),
+    ds_m: float = 0.02,
+) -> Trajectory:
+    """`path_ne_m` (m, 2) waypoints; `stops` as (waypoint index, duration s)."""
+    path = np.asarray(path_ne_m, dtype=float)
+    if path.ndim != 2 or path.shape[1] != 2 or len(path) < 1:
+        raise ValueError(f"path must be (m, 2) waypoints, got shape {path.shape}")
+    if not np.isfinite(path).all():
+        raise ValueError("path contains non-finite waypoints")
+    if not (speed_m_s > 0 and accel_m_s2 > 0 and dt_s > 0):
+        raise ValueError("speed, acceleration and dt must be positive")
+    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    keep = np.concatenate([[True], seg > 1e-9])
+    index_map = np.cumsum(keep) - 1
+    path = path[keep]
+    cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+    length = float(cum[-1])
+    stop_s = {float(cum[index_map[i]]): d for i, d in stops}
+    if length < 1e-9:
+        dwell = sum(stop_s.values())
+        t = np.arange(0.0, dwell + dt_s / 2, dt_s) if dwell > 0 else np.zeros(1)
+        return Trajectory(
+            t,
+            np.repeat(path[:1], len(t), 0),
+            np.zeros((len(t), 2)),
+            down_m,
+            ((0.0, dwell),) if dwell > 0 else (),
+        )
+    n = max(2, int(np.ceil(length / ds_m)) + 1)
+    s = np.linspace(0.0, length, n)
+    for ss in stop_s:  # exact samples at the stop points
+        s = np.union1d(s, [ss])
+    vmax = np.full(len(s), speed_m_s)
+    vmax[0] = vmax[-1] = 0.0
+    stop_idx = {int(np.argmin(np.abs(s - ss))): d for ss, d in stop_s.items()}
+    for i in stop_idx:
+        vmax[i] = 0.0
+    v = _accel_limited(s, vmax, accel_m_s2)
+    # time at each arc-length sample; dwell inserted at the stop samples
+    ds = np.diff(s)
+    vm = v[:-1] + v[1:]
+    dt_seg = np.where(vm > 0, 2 * ds / np.maximum(vm, 1e-12), 0.0)
+    t_arc = np.concatenate([[0.0], np.cumsum(dt_seg)])
+    windows = []
+    offset = np.zeros(len(s))
+    for i, d in sorted(stop_idx.items()):
+        windows.append((float(t_arc[i] + offset[i]), float(t_arc[i] + offset[i] + d)))
+        offset[i + 1 :] += d
+    # each stop sample appears twice in time: arrival and departure
+    times, arcs, speeds = [], [], []
+    for i in range(len(s)):
+        times.append(t_arc[i] + offset[i])
+        arcs.append(s[i])
+        speeds.append(v[i])
+        if i in stop_idx:
+            times.append(t_arc[i] + offset[i] + stop_idx[i])
+            arcs.append(s[i])
+            speeds.append(0.0)
+    times_a, arcs_a, speeds_a = np.array(times), np.array(arcs), np.array(speeds)
+    t_grid = np.arange(0.0, times_a[-1] + 1e-9, dt_s)
+    if t_grid[-1] < times_a[-1] - 1e-9:
+        t_grid = np.append(t_grid, times_a[-1])
+    s_t = np.interp(t_grid, times_a, arcs_a)
+    v_t = np.interp(t_grid, times_a, speeds_a)
+    for a, b in windows:
+        v_t[(t_grid >= a) & (t_grid <= b)] = 0.0
+    pos = np.column_stack([np.interp(s_t, cum, path[:, i]) for i in range(2)])
+    seg_i = np.clip(np.searchsorted(cum, s_t, side="right") - 1, 0, len(path) - 2)
+    direction = path[seg_i + 1] - path[seg_i]
+    direction /= np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-12)
+    vel = direction * v_t[:, None]
+    return Trajectory(t_grid, pos, vel, down_m, tuple(windows))
+
+
+def _accel_limited(s: np.ndarray, vmax: np.ndarray, a: float) -> np.ndarray:
+    """Largest speed profile under vmax with |dv²/ds| <= 2a (forward then backward pass)."""
+    v = vmax.copy()
+    ds = np.diff(s)
+    for i in range(1, len(s)):
+        v[i] = min(v[i], np.sqrt(v[i - 1] ** 2 + 2 * a * ds[i - 1]))
+    for i in range(len(s) - 2, -1, -1):
+        v[i] = min(v[i], np.sqrt(v[i + 1] ** 2 + 2 * a * ds[i]))
+    return v

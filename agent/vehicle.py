@@ -1,0 +1,306 @@
+"""MAVSDK (4.x, native asyncio API) behind the `Vehicle` protocol: the only module that
+imports mavsdk.
+
+Each MAVSDK telemetry stream is subscribed once and fanned out to any number of consumers as
+typed samples stamped with the agent's clock. Requests raise typed errors; MAVSDK's own log
+goes into structlog. Connection URLs as MAVSDK takes them: udpin://0.0.0.0:14540 (PX4 SITL's
+offboard link), udpout://, tcpin://, serial:///dev/ttyACM0:921600, raw://.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+import threading
+import time
+from collections.abc import AsyncIterator, Awaitable, Callable
+from typing import Any, TypeVar
+
+import mavsdk
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.offboard import OffboardAsync
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+from mavsdk.plugins.action import ActionError
+from mavsdk.plugins.offboard import OffboardError, VelocityNedYaw
+
+from .channels import Broadcast
+from .clock import Clock, LoopClock
+from .link import (
+    BatterySample,
+    CommandRejected,
+    ConnectTimeout,
+    HealthTimeout,
+    StateSample,
+    StatusSample,
+    StatusText,
+    VehicleError,
+    VelocitySetpoint,
+)
+from .logs import get_logger
+
+log = get_logger("vehicle")
+T = TypeVar("T")
+_MAVSDK_LEVELS = {0: "debug", 1: "info", 2: "warning", 3: "error"}
+
+
+def route_mavsdk_logs() -> None:
+    """Send the MAVSDK C library's log into structlog instead of stdout."""
+    mlog = get_logger("mavsdk")
+
+    def handler(level: Any, message: str, file: str | None, line: int) -> bool:
+        getattr(mlog, _MAVSDK_LEVELS.get(int(level), "info"))(message, file=file, line=line)
+        return True
+
+    mavsdk.log_subscribe(handler)
+
+
+class MavsdkVehicle:
+    """A PX4 vehicle through MAVSDK."""
+
+    def __init__(
+        self,
+        url: str = "udpin://0.0.0.0:14540",
+        clock: Clock | None = None,
+        connect_timeout_s: float = 30.0,
+        command_timeout_s: float = 5.0,
+    ) -> None:
+        self.url = url
+        self.clock = clock or LoopClock()
+        self.connect_timeout_s = connect_timeout_s
+        self.command_timeout_s = command_timeout_s
+        self.mavsdk: Mavsdk | None = None
+        self._state: Broadcast[StateSample] = Broadcast()
+        self._battery: Broadcast[BatterySample] = Broadcast()
+        self._status: Broadcast[StatusSample] = Broadcast()
+        self._texts: Broadcast[StatusText] = Broadcast()
+        self.connected: Broadcast[bool] = Broadcast()
+        self._pumps: list[asyncio.Task[None]] = []
+        self._wd_stop: threading.Event | None = None
+        self._wd_thread: threading.Thread | None = None
+        self._wd_timeout = 0.5
+        self._wd_last = 0.0
+        self.watchdog_tripped: str | None = None
+        self._mode, self._armed, self._landed = "UNKNOWN", False, "UNKNOWN"
+
+    # -- connection ------------------------------------------------------------------------
+    async def connect(self) -> None:
+        cfg = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
+        self.mavsdk = Mavsdk(cfg)
+        try:
+            await self.mavsdk.add_any_connection(self.url)
+        except Exception as e:
+            raise VehicleError(f"cannot open {self.url}: {e}") from e
+        system = await self.mavsdk.first_autopilot(timeout_s=self.connect_timeout_s)
+        if system is None:
+            raise ConnectTimeout(f"no autopilot on {self.url} within {self.connect_timeout_s} s")
+        self.system = system
+        self.telemetry = TelemetryAsync(system)
+        self.action = ActionAsync(system)
+        self.offboard = OffboardAsync(system)
+        self._start_pumps()
+        log.info("vehicle connected", url=self.url)
+
+    def _start_pumps(self) -> None:
+        tel = self.telemetry
+        self._pumps = [
+            asyncio.create_task(
+                self._pump(tel.subscribe_position_velocity_ned(), self._on_pv),
+                name="mavsdk-position",
+            ),
+            asyncio.create_task(
+                self._pump(tel.subscribe_battery(), self._on_battery), name="mavsdk-battery"
+            ),
+            asyncio.create_task(
+                self._pump(tel.subscribe_flight_mode(), self._on_mode), name="mavsdk-mode"
+            ),
+            asyncio.create_task(
+                self._pump(tel.subscribe_armed(), self._on_armed), name="mavsdk-armed"
+            ),
+            asyncio.create_task(
+                self._pump(tel.subscribe_landed_state(), self._on_landed), name="mavsdk-landed"
+            ),
+            asyncio.create_task(
+                self._pump(tel.subscribe_status_text(), self._on_text), name="mavsdk-text"
+            ),
+            asyncio.create_task(
+                self._pump(self.system.is_connected_state(), self.connected.publish),
+                name="mavsdk-connection",
+            ),
+        ]
+
+    async def _pump(self, stream: AsyncIterator[Any], fn: Callable[[Any], None]) -> None:
+        try:
+            async for item in stream:
+                fn(item)
+        except asyncio.CancelledError:
+            raise
+        except Exception:  # a stream that dies is reported, not hidden
+            log.exception("telemetry stream failed")
+
+    def _on_pv(self, pv: Any) -> None:
+        p, v = pv.position, pv.velocity
+        self._state.publish(
+            StateSample(
+                self.clock.now(), p.north_m, p.east_m, p.down_m, v.north_m_s, v.east_m_s, v.down_m_s
+            )
+        )
+
+    def _on_battery(self, b: Any) -> None:
+        self._battery.publish(
+            BatterySample(self.clock.now(), float(b.remaining_percent), float(b.voltage_v))
+        )
+
+    def _publish_status(self) -> None:
+        self._status.publish(StatusSample(self.clock.now(), self._mode, self._armed, self._landed))
+
+    def _on_mode(self, mode: Any) -> None:
+        self._mode = getattr(mode, "name", str(mode))
+        self._publish_status()
+
+    def _on_armed(self, armed: bool) -> None:
+        self._armed = bool(armed)
+        self._publish_status()
+
+    def _on_landed(self, state: Any) -> None:
+        self._landed = getattr(state, "name", str(state))
+        self._publish_status()
+
+    def _on_text(self, t: Any) -> None:
+        sev = getattr(t.type, "name", str(t.type))
+        self._texts.publish(StatusText(self.clock.now(), sev, str(t.text)))
+
+    # -- streams ---------------------------------------------------------------------------
+    def states(self) -> AsyncIterator[StateSample]:
+        return self._state.subscribe()
+
+    def batteries(self) -> AsyncIterator[BatterySample]:
+        return self._battery.subscribe()
+
+    def statuses(self) -> AsyncIterator[StatusSample]:
+        return self._status.subscribe()
+
+    def status_texts(self) -> AsyncIterator[StatusText]:
+        return self._texts.subscribe()
+
+    @property
+    def last_status(self) -> StatusSample | None:
+        return self._status.last
+
+    # -- requests --------------------------------------------------------------------------
+    async def _request(self, name: str, call: Callable[[], Awaitable[T]]) -> T:
+        try:
+            async with asyncio.timeout(self.command_timeout_s):
+                return await call()
+        except (ActionError, OffboardError) as e:
+            raise CommandRejected(name, getattr(e.result, "name", str(e.result))) from e
+        except TimeoutError:
+            raise CommandRejected(name, f"no answer within {self.command_timeout_s} s") from None
+
+    async def wait_healthy(self, timeout_s: float) -> None:
+        """Until local and home position are good and PX4 reports the vehicle armable."""
+        try:
+            async with asyncio.timeout(timeout_s):
+                async for h in self.telemetry.subscribe_health():
+                    if h.is_local_position_ok and h.is_home_position_ok and h.is_armable:
+                        return
+        except TimeoutError:
+            raise HealthTimeout(f"vehicle not healthy within {timeout_s} s") from None
+
+    async def arm(self) -> None:
+        await self._request("arm", self.action.arm)
+
+    async def takeoff(self, altitude_m: float) -> None:
+        await self._request(
+            "set_takeoff_altitude", lambda: self.action.set_takeoff_altitude(altitude_m)
+        )
+        await self._request("takeoff", self.action.takeoff)
+
+    async def start_offboard(self, initial: VelocitySetpoint) -> None:
+        """PX4 needs a setpoint before offboard starts: send `initial` first."""
+        await self.set_velocity(initial)
+        await self._request("offboard start", self.offboard.start)
+
+    async def set_velocity(self, sp: VelocitySetpoint) -> None:
+        values = (sp.north_m_s, sp.east_m_s, sp.down_m_s, sp.yaw_deg)
+        if not all(math.isfinite(v) for v in values):
+            raise VehicleError(f"refusing a non-finite setpoint {sp}")
+        await self._request(
+            "set_velocity_ned", lambda: self.offboard.set_velocity_ned(VelocityNedYaw(*values))
+        )
+
+    async def hold(self) -> None:
+        """Zero velocity, leave offboard, and hold position (PX4 HOLD)."""
+        errors = []
+        try:
+            if await self.offboard.is_active():
+                await self.set_velocity(VelocitySetpoint.zero())
+                await self._request("offboard stop", self.offboard.stop)
+        except VehicleError as e:
+            errors.append(str(e))
+        try:
+            await self._request("hold", self.action.hold)
+        except VehicleError as e:
+            errors.append(str(e))
+            if len(errors) == 2:
+                raise VehicleError("; ".join(errors)) from e
+
+    async def land(self) -> None:
+        await self._request("land", self.action.land)
+
+    # -- watchdog --------------------------------------------------------------------------
+    def start_watchdog(self, timeout_s: float) -> None:
+        """If `feed_watchdog` is not called for `timeout_s`, command zero velocity and hold
+        from a separate thread: this catches a stalled control task *and* a blocked event
+        loop, while MAVSDK would keep resending the last setpoint at 20 Hz for ever. The
+        thread uses wall-clock time on purpose (MAVSDK's own timers do too)."""
+        self.stop_watchdog()
+        self.watchdog_tripped = None
+        self._wd_timeout = timeout_s
+        self._wd_last = time.monotonic()
+        self._wd_stop = threading.Event()
+        self._wd_thread = threading.Thread(target=self._watch, name="safenav-watchdog", daemon=True)
+        self._wd_thread.start()
+
+    def feed_watchdog(self) -> None:
+        self._wd_last = time.monotonic()
+
+    def stop_watchdog(self) -> None:
+        stop = self._wd_stop
+        if stop is not None and self._wd_thread is not None:
+            stop.set()
+            if self._wd_thread is not threading.current_thread():
+                self._wd_thread.join(timeout=1.0)
+            self._wd_stop = None
+
+    def _watch(self) -> None:
+        stop = self._wd_stop
+        assert stop is not None
+        while not stop.wait(0.02):
+            age = time.monotonic() - self._wd_last
+            if age > self._wd_timeout:
+                self.watchdog_tripped = f"no setpoint from the control loop for {age:.2f} s"
+                log.error("watchdog: commanding hold", reason=self.watchdog_tripped)
+                try:  # MAVSDK's synchronous plugin API, callable from this thread
+                    self.offboard._plugin.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+                    self.offboard._plugin.stop()
+                except Exception:
+                    log.exception("watchdog: offboard stop failed")
+                try:
+                    self.action._plugin.hold()
+                except Exception:
+                    log.exception("watchdog: hold failed")
+                return
+
+    async def close(self) -> None:
+        self.stop_watchdog()
+        for t in self._pumps:
+            t.cancel()
+        for t in self._pumps:
+            with contextlib.suppress(asyncio.CancelledError):
+                await t
+        self._pumps = []
+        if self.mavsdk is not None:
+            self.mavsdk.destroy()
+            self.mavsdk = None

@@ -1,0 +1,104 @@
+"""Shield, stale guard, tracker and time parameterisation (pure)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from agent.control import Shield, ShieldLimits, StaleGuard, TrackerGains, track
+from agent.estimation import Estimate
+from agent.link import VelocitySetpoint
+from agent.planning.trajectory import parameterise
+
+
+def test_shield_clamps_over_limit_speed():
+    sh = Shield(ShieldLimits(speed_limit_kph=5.0, max_accel_m_s2=100.0))
+    out, notes = sh.apply(VelocitySetpoint(3.0, 4.0, 0.0, 0.0), 0.05)
+    assert math.hypot(out.north_m_s, out.east_m_s) == pytest.approx(5 / 3.6 * 0.9)
+    assert out.north_m_s / out.east_m_s == pytest.approx(0.75)
+    assert notes and sh.events["speed"] == 1
+
+
+def test_shield_replaces_non_finite_by_zero():
+    sh = Shield(ShieldLimits(5.0))
+    out, notes = sh.apply(VelocitySetpoint(math.nan, 0.0, 0.0, 10.0), 0.05)
+    assert (out.north_m_s, out.east_m_s, out.down_m_s) == (0.0, 0.0, 0.0)
+    assert "non-finite" in notes[0]
+
+
+@given(
+    st.lists(
+        st.tuples(st.floats(-50, 50), st.floats(-50, 50), st.floats(-50, 50)),
+        min_size=1,
+        max_size=40,
+    ),
+    st.floats(1.0, 20.0),
+)
+def test_shield_output_always_within_limits(cmds, limit_kph):
+    lim = ShieldLimits(limit_kph)
+    sh = Shield(lim)
+    prev = sh.last
+    for vn, ve, vd in cmds:
+        out, _ = sh.apply(VelocitySetpoint(vn, ve, vd, 0.0), 0.05)
+        assert math.hypot(out.north_m_s, out.east_m_s) <= lim.max_horizontal_m_s + 1e-9
+        assert abs(out.down_m_s) <= lim.max_vertical_m_s + 1e-9
+        dv = math.dist(
+            (out.north_m_s, out.east_m_s, out.down_m_s),
+            (prev.north_m_s, prev.east_m_s, prev.down_m_s),
+        )
+        assert dv <= lim.max_accel_m_s2 * 0.05 + 1e-9
+        prev = out
+
+
+def test_stale_guard():
+    g = StaleGuard(control_s=0.5, estimate_s=0.5, plan_s=5)
+    assert g.check(10.0, 9.8, 9.9, 8.0) is None
+    assert "control loop" in g.check(10.0, 9.0, 9.9)
+    assert "estimate" in g.check(10.0, 9.9, 9.0)
+    assert "plan" in g.check(10.0, 9.9, 9.9, 1.0)
+
+
+def test_trajectory_obeys_speed_and_acceleration():
+    path = np.array([[0, 0], [10, 0], [10, 10], [0, 10]])
+    tr = parameterise(path, speed_m_s=1.2, accel_m_s2=0.5, down_m=-5.0, dt_s=0.05)
+    assert tr.speed_m_s.max() <= 1.2 + 1e-9
+    acc = np.abs(np.diff(tr.speed_m_s)) / 0.05
+    assert acc.max() <= 0.5 * 1.05
+    assert tr.speed_m_s[0] == 0 and tr.speed_m_s[-1] == pytest.approx(0, abs=1e-9)
+    np.testing.assert_allclose(tr.end_ne_m, [0, 10], atol=1e-6)
+    steps = np.linalg.norm(np.diff(tr.pos_ne_m, axis=0), axis=1)
+    assert steps.max() <= 1.2 * 0.05 + 1e-6  # no jumps
+
+
+def test_trajectory_full_stop_of_the_rule_duration():
+    path = np.array([[0, 0], [8, 0], [16, 0]])
+    tr = parameterise(path, 1.0, 0.5, -5.0, dt_s=0.1, stops=((1, 3.0),))
+    ((a, b),) = tr.stops
+    assert b - a == pytest.approx(3.0)
+    inside = (tr.t_s >= a) & (tr.t_s <= b)
+    assert inside.sum() >= 30
+    assert np.all(tr.speed_m_s[inside] == 0)
+    np.testing.assert_allclose(tr.pos_ne_m[inside], [[8, 0]] * inside.sum(), atol=1e-6)
+    # decelerates into the stop: within 5 s before it the speed drops to zero
+    before = (tr.t_s > a - 5) & (tr.t_s < a)
+    assert tr.speed_m_s[before].min() < 0.3
+
+
+def test_tracker_feed_forward_and_altitude_hold():
+    tr = parameterise(np.array([[0, 0], [20, 0]]), 1.0, 0.5, -5.0)
+    est = Estimate(0.0, (5.0, 0.5, -4.0), (1.0, 0.0, 0.0), np.eye(6))
+    t = float(tr.t_s[np.argmin(np.abs(tr.pos_ne_m[:, 0] - 5.0))])
+    sp = track(tr, t, est, TrackerGains(), 0.0)
+    assert sp.north_m_s == pytest.approx(1.0, abs=0.05)
+    assert sp.east_m_s < 0  # back towards the path
+    assert sp.down_m_s < 0  # climb back to 5 m
+    assert sp.yaw_deg == pytest.approx(0.0)
+
+
+def test_bad_path_is_refused():
+    with pytest.raises(ValueError, match="non-finite"):
+        parameterise(np.array([[0, 0], [np.nan, 1]]), 1.0, 0.5, -5)
