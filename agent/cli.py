@@ -111,5 +111,17 @@ def bench_stl(
     typer.echo(json.dumps(res, indent=2) if json_out else stl.table(res))
 
 
+@bench_app.command("flight")
+def bench_flight(
+    json_out: Annotated[bool, typer.Option("--json", help="print JSON instead of a table")] = False,
+    hover_s: Annotated[float, typer.Option(help="seconds of 20 Hz hover per run")] = 20.0,
+) -> None:
+    """Setpoint interval under CPU load, estimator cost, connect time."""
+    from bench import flight
+
+    res = flight.run(hover_s)
+    typer.echo(json.dumps(res, indent=2) if json_out else flight.table(res))
+
+
 if __name__ == "__main__":  # pragma: no cover
     app()

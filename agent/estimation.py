@@ -15,7 +15,6 @@ from dataclasses import dataclass
 import numpy as np
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import KalmanFilter
-from scipy.linalg import block_diag
 from scipy.stats import chi2
 
 from .link import StateSample
@@ -76,10 +75,15 @@ class StateEstimator:
         return F
 
     def _Q(self, dt: float) -> np.ndarray:
-        q = Q_discrete_white_noise(dim=2, dt=dt, var=self.q**2)  # (pos, vel) of one axis
-        full = block_diag(q, q, q)  # ordered (n, vn, e, ve, d, vd)
-        order = [0, 2, 4, 1, 3, 5]
-        return np.asarray(full[np.ix_(order, order)])
+        """Discrete white-noise acceleration, per axis [[dt^4/4, dt^3/2], [dt^3/2, dt^2]]
+        (filterpy's Q_discrete_white_noise(dim=2)), laid out for (n, e, d, vn, ve, vd)."""
+        q = Q_discrete_white_noise(dim=2, dt=dt, var=self.q**2)
+        Q = np.zeros((6, 6))
+        i3 = np.eye(3)
+        Q[0:3, 0:3] = q[0, 0] * i3
+        Q[0:3, 3:6] = Q[3:6, 0:3] = q[0, 1] * i3
+        Q[3:6, 3:6] = q[1, 1] * i3
+        return Q
 
     def _init(self, s: StateSample) -> None:
         kf = KalmanFilter(dim_x=6, dim_z=6)
@@ -110,16 +114,17 @@ class StateEstimator:
             self.kf.predict(F=self._F(dt), Q=self._Q(dt))
             self.t_s = s.t_s
         z = np.array([s.north_m, s.east_m, s.down_m, s.north_m_s, s.east_m_s, s.down_m_s])
-        y = z - self.kf.x
-        S = self.kf.P + self.R
-        nis = float(y @ np.linalg.solve(S, y))
+        x_prior, P_prior = self.kf.x.copy(), self.kf.P.copy()
+        self.kf.update(z)
+        y = self.kf.y
+        nis = float(y @ self.kf.SI @ y)
         if nis > self.gate:
+            self.kf.x, self.kf.P = x_prior, P_prior  # the outlier does not count
             if self._streak + 1 >= self.reset_after:
                 self._init(s)
                 self.rejected["reset"] = self.rejected.get("reset", 0) + 1
                 return Update(True, "reset after repeated outliers", nis)
             return self._reject(f"outlier: NIS {nis:.1f} > {self.gate:.1f}", nis)
-        self.kf.update(z)
         self._streak = 0
         return Update(True, "", nis)
 

@@ -200,7 +200,6 @@ class Pilot:
     async def _control(self, traj: Trajectory, t0: float, done: asyncio.Event) -> None:
         period = 1.0 / self.cfg.rate_hz
         next_t = self.clock.now()
-        last_send = None
         settle_deadline = t0 + traj.duration_s + self.cfg.settle_timeout_s
         while True:
             if self._took is not None:
@@ -208,17 +207,7 @@ class Pilot:
             now = self.clock.now()
             est = self.estimate()
             t_rel = now - t0
-            sp = track(traj, t_rel, est, self.cfg.gains, self.yaw_deg)
-            sp, notes = self.shield.apply(sp, period)
-            for n in notes:
-                log.debug("shield", change=n)
-            await self.vehicle.set_velocity(sp)
-            self.vehicle.feed_watchdog()
-            self.yaw_deg = sp.yaw_deg
-            sent = self.clock.now()
-            if last_send is not None:
-                self.intervals_s.append(sent - last_send)
-            last_send = self.last_control_t = sent
+            await self._send(track(traj, t_rel, est, self.cfg.gains, self.yaw_deg))
             if t_rel >= traj.duration_s:
                 off = float(np.linalg.norm(traj.end_ne_m - np.array(est.pos_ned_m[:2])))
                 if off <= self.cfg.arrive_tolerance_m and est.speed_m_s < 0.3:
@@ -239,18 +228,32 @@ class Pilot:
             if reason is not None:
                 raise StaleHold(reason)
 
+    async def _send(self, sp: VelocitySetpoint) -> None:
+        """Shield, send, feed the watchdog, and record the interval since the last send."""
+        sp, notes = self.shield.apply(sp, 1.0 / self.cfg.rate_hz)
+        for n in notes:
+            log.debug("shield", change=n)
+        await self.vehicle.set_velocity(sp)
+        self.vehicle.feed_watchdog()
+        self.yaw_deg = sp.yaw_deg
+        sent = self.clock.now()
+        if math.isfinite(self.last_control_t) and self.commanding:
+            self.intervals_s.append(sent - self.last_control_t)
+        self.last_control_t = sent
+
     async def hover(self, seconds: float) -> None:
         """Hold position in offboard (zero horizontal velocity, altitude held)."""
+        period = 1.0 / self.cfg.rate_hz
         t_end = self.clock.now() + seconds
+        next_t = self.clock.now()
         while self.clock.now() < t_end:
             if self._took is not None:
                 raise self._took
-            sp = hold_altitude(self.hold_down_m, self.estimate(), self.cfg.gains, self.yaw_deg)
-            sp, _ = self.shield.apply(sp, 1.0 / self.cfg.rate_hz)
-            await self.vehicle.set_velocity(sp)
-            self.vehicle.feed_watchdog()
-            self.last_control_t = self.clock.now()
-            await self.clock.sleep(1.0 / self.cfg.rate_hz)
+            await self._send(
+                hold_altitude(self.hold_down_m, self.estimate(), self.cfg.gains, self.yaw_deg)
+            )
+            next_t += period
+            await self.clock.sleep(max(0.0, next_t - self.clock.now()))
 
     async def land(self) -> None:
         """Hand over to PX4's LAND; from then on the pilot commands nothing."""

@@ -73,6 +73,47 @@ def _offline_time(phi: Any, trace: dict[str, np.ndarray], repeat: int = 15) -> f
     return _best_of(lambda: robustness(phi, trace, DT), repeat)
 
 
+def _to_stlrom(f: Any, horizon_s: float) -> str:
+    """Our syntax tree in stlrom's (Breach's) syntax; unbounded windows end at the trace."""
+    from agent.stl import Always, And, Eventually, Implies, Not, Or, Pred
+
+    def iv(lo: float, hi: float) -> str:
+        return f"[{lo:g}, {min(hi, horizon_s):g}]"
+
+    if isinstance(f, Pred):
+        ((name, _),) = f.terms
+        return f"({name}[t] {f.op} {f.threshold:g})"
+    if isinstance(f, Not):
+        return f"(not {_to_stlrom(f.arg, horizon_s)})"
+    if isinstance(f, (And, Or, Implies)):
+        op = {And: "and", Or: "or", Implies: "=>"}[type(f)]
+        return f"({_to_stlrom(f.left, horizon_s)} {op} {_to_stlrom(f.right, horizon_s)})"
+    if isinstance(f, (Always, Eventually)):
+        kw = "alw_" if isinstance(f, Always) else "ev_"
+        return f"({kw}{iv(f.lo, f.hi)} {_to_stlrom(f.arg, horizon_s)})"
+    raise ValueError(f"no stlrom form for {f}")
+
+
+def _stlrom_offline(phi: Any, trace: dict[str, np.ndarray]) -> float | None:
+    """stlrom's robustness computation time per sample (samples added beforehand), or None
+    when stlrom is not installed (it builds from source: needs bison and flex)."""
+    try:
+        import stlrom
+    except ImportError:
+        return None
+    from agent.stl import signals_of
+
+    names = sorted(signals_of(phi))
+    n = len(trace[names[0]])
+    d = stlrom.STLDriver()
+    d.parse_string(f"signal {', '.join(names)}\nphi := {_to_stlrom(phi, n * DT)}\n")
+    cols = [trace[k] for k in names]
+    for k in range(n):
+        d.add_sample([k * DT, *(float(c[k]) for c in cols)])
+    mon = d.get_monitor("phi")
+    return _best_of(mon.eval_rob, 3) / n * 1e6
+
+
 def _rtamt_offline(text: str, trace: dict[str, np.ndarray]) -> Callable[[], Any]:
     import rtamt
 
@@ -138,6 +179,7 @@ class RuleResult:
     offline_us_per_sample: float
     rtamt_offline_us_per_sample: float | None
     offline_speedup: float | None
+    stlrom_offline_us_per_sample: float | None
     online_p50_us: float
     online_p99_us: float
     rtamt_online_p50_us: float | None
@@ -165,6 +207,7 @@ def run(
             if with_rtamt:
                 ref_fn = _rtamt_offline(str(phi), trace)
                 ref = _best_of(ref_fn, 1) / n * 1e6
+            rom = _stlrom_offline(phi, trace) if with_rtamt else None
             lat = _online_ours(phi, samples)
             ref_on = None
             if with_rtamt:
@@ -178,6 +221,7 @@ def run(
                     ours,
                     ref,
                     (ref / ours) if ref else None,
+                    rom,
                     p50,
                     float(np.percentile(lat, 99)),
                     ref_on,
@@ -211,7 +255,7 @@ def window_scaling(n: int, online_n: int) -> dict[str, float]:
 def table(res: dict[str, Any]) -> str:
     lines = [
         f"STL benchmark, dt={res['dt_s']} s, {res['machine']}, Python {res['python']}",
-        f"{'rule':6} {'n':>7} {'offline us/s':>13} {'rtamt us/s':>11} {'x':>7} "
+        f"{'rule':6} {'n':>7} {'offline us/s':>13} {'rtamt us/s':>11} {'x':>7} {'stlrom':>7} "
         f"{'online p50':>11} {'p99':>7} {'rtamt p50':>10} {'x':>6}",
     ]
     for r in res["rules"]:
@@ -222,6 +266,7 @@ def table(res: dict[str, Any]) -> str:
         lines.append(
             f"{r['rule']:6} {r['n']:>7} {r['offline_us_per_sample']:>13.4f} "
             f"{f(r['rtamt_offline_us_per_sample'], '>11.3f')} {f(r['offline_speedup'], '>7.0f')} "
+            f"{f(r['stlrom_offline_us_per_sample'], '>7.3f')} "
             f"{r['online_p50_us']:>11.2f} {r['online_p99_us']:>7.2f} "
             f"{f(r['rtamt_online_p50_us'], '>10.2f')} {f(r['online_speedup'], '>6.0f')}"
         )
