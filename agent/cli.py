@@ -23,10 +23,15 @@ app = typer.Typer(
 )
 rules_app = typer.Typer(help="Check and show operator rules files.", no_args_is_help=True)
 config_app = typer.Typer(help="Check agent config files.", no_args_is_help=True)
+vehicle_app = typer.Typer(
+    help="Flight-link bring-up against PX4 or the simulated vehicle.", no_args_is_help=True
+)
 bench_app = typer.Typer(help="Benchmarks (results go to docs/BENCHMARKS.md).", no_args_is_help=True)
 app.add_typer(rules_app, name="rules")
 app.add_typer(config_app, name="config")
 app.add_typer(bench_app, name="bench")
+app.add_typer(vehicle_app, name="vehicle")
+URL_HELP = "MAVSDK connection URL (PX4 SITL's offboard link: udpin://0.0.0.0:14540)"
 
 DEFAULT_RULES = Path("config/rules.yaml")
 
@@ -88,6 +93,49 @@ def config_check(file: Annotated[Path, typer.Argument(help="agent YAML file")]) 
     except (ConfigError, RulesError) as e:
         raise _fail(e) from None
     typer.echo(f"{file}: OK (vehicle {cfg.vehicle.connection_url}, rules {rules.path})")
+
+
+@vehicle_app.command("check")
+def vehicle_check(
+    url: Annotated[str, typer.Option(help=URL_HELP)] = "udpin://0.0.0.0:14540",
+    timeout_s: Annotated[float, typer.Option(help="seconds to wait for each step")] = 30.0,
+) -> None:
+    """Connect and wait until healthy; print one telemetry snapshot. Does not arm."""
+    import asyncio
+
+    from .flight_check import check
+    from .link import VehicleError
+
+    try:
+        res = asyncio.run(check(url, timeout_s))
+    except (VehicleError, TimeoutError) as e:
+        typer.echo(f"error: {e or 'timed out'}", err=True)
+        raise typer.Exit(1) from None
+    typer.echo(f"{url}: healthy")
+    for key in ("state", "battery", "status"):
+        typer.echo(f"  {key}: {res[key]}")
+
+
+@vehicle_app.command("square")
+def vehicle_square(
+    url: Annotated[str, typer.Option(help=URL_HELP)] = "udpin://0.0.0.0:14540",
+    size_m: Annotated[float, typer.Option(help="side of the square")] = 5.0,
+    altitude_m: Annotated[float, typer.Option(help="flight altitude above home")] = 4.0,
+    speed_limit_kph: Annotated[float, typer.Option(help="shield speed limit")] = 5.0,
+    timeout_s: Annotated[float, typer.Option(help="connect/health timeout")] = 30.0,
+) -> None:
+    """ARMS THE VEHICLE: take off, fly a square in offboard under the shield, land."""
+    import asyncio
+
+    from .flight_check import square
+    from .link import VehicleError
+
+    try:
+        res = asyncio.run(square(url, size_m, altitude_m, speed_limit_kph, timeout_s))
+    except (VehicleError, TimeoutError) as e:
+        typer.echo(f"error: {e or 'timed out'}", err=True)
+        raise typer.Exit(1) from None
+    typer.echo(f"flew a {size_m:g} m square: {res}")
 
 
 @bench_app.command("stl")
