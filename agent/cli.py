@@ -159,6 +159,59 @@ def bench_stl(
     typer.echo(json.dumps(res, indent=2) if json_out else stl.table(res))
 
 
+@bench_app.command("segment")
+def bench_segment(
+    backend: Annotated[str, typer.Option(help="clipseg or color")] = "clipseg",
+    random_weights: Annotated[
+        bool,
+        typer.Option(
+            "--random-weights", help="build the real CLIPSeg architecture with random weights"
+        ),
+    ] = False,
+    model: Annotated[str | None, typer.Option(help="CLIPSeg folder or hub id")] = None,
+    size: Annotated[int, typer.Option(help="frame size (square)")] = 352,
+    prompts: Annotated[int, typer.Option(help="number of label prompts")] = 5,
+    threads: Annotated[int, typer.Option(help="torch threads")] = 2,
+    dtype: Annotated[str, typer.Option(help="auto, fp32 or bf16")] = "auto",
+    json_out: Annotated[bool, typer.Option("--json", help="print JSON")] = False,
+) -> None:
+    """Segmenter time per frame and peak memory (CLIPSeg: against the standard HF call)."""
+    from bench import segment
+
+    if backend == "color":
+        res = segment.run_color(size, prompts)
+    elif backend == "clipseg":
+        if model is None and not random_weights:
+            raise _fail(ValueError("clipseg needs --model FOLDER_OR_HUB_ID or --random-weights"))
+        res = segment.run_clipseg(None if random_weights else model, size, prompts, threads, dtype)
+    else:
+        raise _fail(ValueError(f"unknown backend {backend!r}; expected clipseg or color"))
+    typer.echo(
+        json.dumps(res, indent=2)
+        if json_out
+        else "\n".join(
+            f"{k}: {v:.2f}" if isinstance(v, float) else f"{k}: {v}" for k, v in res.items()
+        )
+    )
+
+
+@bench_app.command("costmap")
+def bench_costmap(
+    json_out: Annotated[bool, typer.Option("--json", help="print JSON")] = False,
+) -> None:
+    """Map update per frame (projection, fusion, cost map, inflation) and mode-switch rebuild."""
+    from bench import costmap
+
+    res = costmap.run()
+    typer.echo(
+        json.dumps(res, indent=2)
+        if json_out
+        else "\n".join(
+            f"{k}: {v:.2f}" if isinstance(v, float) else f"{k}: {v}" for k, v in res.items()
+        )
+    )
+
+
 @bench_app.command("flight")
 def bench_flight(
     json_out: Annotated[bool, typer.Option("--json", help="print JSON instead of a table")] = False,

@@ -65,7 +65,7 @@ class SegmenterConfig(_Section):
     backend: Literal["clipseg", "color"] = "color"
     model: str = "CIDAS/clipseg-rd64-refined"
     threads: Annotated[int, Field(ge=1, le=64)] = 2
-    dtype: Literal["fp32", "bf16"] = "fp32"
+    dtype: Literal["auto", "fp32", "bf16"] = "auto"  # auto: bf16 where the CPU has it natively
     background_prompt: str | None = None
 
 

@@ -33,7 +33,7 @@ segmenter:
   backend: color        # clipseg (extra "vlm") or color
   model: CIDAS/clipseg-rd64-refined   # hub id or local folder for clipseg
   threads: 2
-  dtype: fp32           # fp32 or bf16
+  dtype: auto           # auto (bf16 where the CPU computes it natively), fp32 or bf16
 
 map:
   size_m: 100

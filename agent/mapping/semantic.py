@@ -1,0 +1,77 @@
+"""Semantic grid: per-label probabilities fused over time, world-fixed.
+
+Fusion is a confidence-weighted average per cell: each observation adds weight `w` and the
+cell's old weight first decays by exp(-decay_per_s * dt) (so moving things fade) and is capped
+(so old evidence cannot freeze a cell). Unobserved cells have weight 0: unknown.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .grid import GridSpec, Window
+from .projection import Observation
+
+
+class SemanticGrid:
+    def __init__(
+        self,
+        spec: GridSpec,
+        labels: tuple[str, ...],
+        decay_per_s: float = 0.0,
+        max_weight: float = 20.0,
+    ) -> None:
+        self.spec = spec
+        self.labels = labels
+        self.decay_per_s = decay_per_s
+        self.max_weight = max_weight
+        self.probs = np.zeros((spec.rows, spec.cols, len(labels)), np.float32)
+        self.weight = np.zeros(spec.shape, np.float32)
+        self.t_last_s: float | None = None
+
+    @property
+    def known(self) -> np.ndarray:
+        return self.weight > 0
+
+    def index(self, label: str) -> int:
+        return self.labels.index(label)
+
+    def update(self, obs: Observation, t_s: float, weight: float = 1.0) -> Window:
+        """Fold in one observation; returns the window of cells that changed."""
+        if obs.window.empty or not obs.valid.any():
+            return Window.none()
+        if obs.probs.shape[2] != len(self.labels):
+            raise ValueError(
+                f"observation has {obs.probs.shape[2]} labels, grid has {len(self.labels)}"
+            )
+        if not np.isfinite(obs.probs).all():
+            raise ValueError("observation contains non-finite probabilities")
+        lam = 1.0
+        if self.t_last_s is not None and self.decay_per_s > 0:
+            lam = math.exp(-self.decay_per_s * max(0.0, t_s - self.t_last_s))
+        self.t_last_s = t_s
+        sl = obs.window.slices
+        W = self.weight[sl]
+        P = self.probs[sl]
+        m = obs.valid
+        w_old = W[m] * np.float32(lam)
+        w_new = np.minimum(w_old + np.float32(weight), np.float32(self.max_weight))
+        alpha = (np.float32(weight) / (w_old + np.float32(weight)))[:, None]
+        P[m] = P[m] * (1 - alpha) + np.clip(obs.probs[m], 0, 1) * alpha
+        W[m] = w_new
+        return obs.window
+
+    def set_truth(self, label_index: np.ndarray) -> None:
+        """Fill the grid with certain labels (tests, and maps known in advance)."""
+        self.probs[:] = 0
+        for k in range(len(self.labels)):
+            self.probs[:, :, k] = label_index == k
+        self.weight[:] = self.max_weight
+
+    def probs_at(self, north_m: float, east_m: float) -> np.ndarray:
+        i, j = self.spec.cell_of(north_m, east_m)
+        if not (0 <= i < self.spec.rows and 0 <= j < self.spec.cols):
+            return np.zeros(len(self.labels), np.float32)
+        return self.probs[i, j].copy()

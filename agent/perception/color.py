@@ -1,0 +1,64 @@
+"""Colour segmenter: HSV rules and morphology, soft probabilities; a few ms per frame.
+
+A 32x32x32 lookup table over quantised HSV holds each label's probability, a Gaussian of
+the normalised HSV distance to the label's colour (hue wraps around); the per-pixel lookup is
+one indexing operation. A small morphological opening then removes speckle from each label.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from .palette import DEFAULT_PALETTE, LabelColour
+from .segmenter import SegmenterError, check_frame
+
+BINS = 32
+
+
+class ColorSegmenter:
+    name = "color"
+
+    def __init__(self, palette: dict[str, LabelColour] | None = None, open_px: int = 3) -> None:
+        self.palette = dict(palette or DEFAULT_PALETTE)
+        self.kernel = (
+            cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (open_px, open_px))
+            if open_px > 1
+            else None
+        )
+        self._luts: dict[tuple[str, ...], np.ndarray] = {}
+
+    def _lut(self, labels: tuple[str, ...]) -> np.ndarray:
+        if labels in self._luts:
+            return self._luts[labels]
+        missing = [lab for lab in labels if lab not in self.palette]
+        if missing:
+            raise SegmenterError(
+                f"colour segmenter has no colour for {missing}; known: {sorted(self.palette)}"
+            )
+        centres = (np.arange(BINS) + 0.5) * (256 / BINS)
+        h = centres * (180 / 256)
+        hh, ss, vv = np.meshgrid(h, centres, centres, indexing="ij")
+        lut = np.zeros((BINS, BINS, BINS, len(labels)), np.float32)
+        for k, lab in enumerate(labels):
+            c = self.palette[lab]
+            ch, cs, cv = c.hsv
+            dh = np.abs(hh - ch)
+            dh = np.minimum(dh, 180 - dh) / c.hue_spread if c.hue_spread < 90 else 0.0
+            d2 = dh**2 + ((ss - cs) / c.sat_spread) ** 2 + ((vv - cv) / c.val_spread) ** 2
+            lut[..., k] = np.exp(-0.5 * d2)
+        total = lut.sum(axis=3, keepdims=True)
+        lut /= np.maximum(total, 1.0)  # probabilities of exclusive labels sum to at most 1
+        self._luts[labels] = lut
+        return lut
+
+    def segment(self, frame_bgr: np.ndarray, labels: tuple[str, ...]) -> np.ndarray:
+        frame = check_frame(frame_bgr)
+        lut = self._lut(tuple(labels))
+        hsv = np.asarray(cv2.cvtColor(frame, cv2.COLOR_BGR2HSV_FULL), np.uint8)  # H 0-255 too
+        q = np.right_shift(hsv, 3).astype(np.intp)
+        probs = lut[q[..., 0], q[..., 1], q[..., 2]]
+        if self.kernel is not None:
+            for k in range(probs.shape[2]):
+                probs[..., k] = cv2.morphologyEx(probs[..., k], cv2.MORPH_OPEN, self.kernel)
+        return probs

@@ -1,0 +1,156 @@
+"""Segmenter benchmark: `safenav bench segment --backend clipseg|color ...`.
+
+CLIPSeg with `--random-weights` builds the real architecture (CLIPSeg rd64-refined: ViT-B/16
+vision encoder, 12 layers, reduce_dim 64, refined decoder) with random weights, saves it and
+loads it through the production `from_pretrained` path; the standard Hugging Face call (image
+repeated per prompt, fp32, as its documentation shows) is measured in the same run.
+"""
+
+from __future__ import annotations
+
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+LABELS = ("grass", "sidewalk", "tree", "water", "stop_sign", "road", "car", "person")
+
+
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _frame(size: int, seed: int) -> np.ndarray:
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    return cv2.GaussianBlur((rng.random((size, size, 3)) * 255).astype(np.uint8), (0, 0), 3)
+
+
+def _timed(fn: Any, frames: list[np.ndarray], warmup: int) -> list[float]:
+    for f in frames[:warmup]:
+        fn(f)
+    out = []
+    for f in frames[warmup:]:
+        t0 = time.perf_counter()
+        fn(f)
+        out.append((time.perf_counter() - t0) * 1000)
+    return out
+
+
+def build_random_clipseg(folder: Path) -> Path:
+    """The real-size architecture with random weights, saved like a downloaded checkpoint."""
+    import json
+    import string
+
+    import torch
+    from transformers import (
+        CLIPSegConfig,
+        CLIPSegForImageSegmentation,
+        CLIPSegProcessor,
+        CLIPTokenizer,
+        ViTImageProcessor,
+    )
+
+    folder.mkdir(parents=True, exist_ok=True)
+    vocab: dict[str, int] = {}
+    for c in [*string.ascii_lowercase, " "]:
+        vocab.setdefault(c, len(vocab))
+        vocab.setdefault(c + "</w>", len(vocab))
+    vocab["<|startoftext|>"] = len(vocab)
+    vocab["<|endoftext|>"] = len(vocab)
+    (folder / "vocab.json").write_text(json.dumps(vocab))
+    (folder / "merges.txt").write_text("#version: 0.2\n")
+    tok = CLIPTokenizer(str(folder / "vocab.json"), str(folder / "merges.txt"))
+    torch.manual_seed(0)
+    cfg = CLIPSegConfig(use_complex_transposed_convolution=True)  # rd64-refined's shape
+    CLIPSegForImageSegmentation(cfg).eval().save_pretrained(folder)
+    CLIPSegProcessor(
+        image_processor=ViTImageProcessor(
+            size={"height": 352, "width": 352},
+            image_mean=[0.485, 0.456, 0.406],
+            image_std=[0.229, 0.224, 0.225],
+        ),
+        tokenizer=tok,
+    ).save_pretrained(folder)
+    return folder
+
+
+def run_clipseg(
+    model: str | None,
+    size: int,
+    prompts: int,
+    threads: int,
+    dtype: str,
+    frames: int = 12,
+    std_frames: int = 4,
+) -> dict[str, Any]:
+    from agent.perception.clipseg import ClipSegSegmenter
+
+    labels = LABELS[:prompts]
+    tmp = None
+    if model is None:  # built in a child process, so this one's peak RSS is inference only
+        tmp = tempfile.TemporaryDirectory()
+        model = str(Path(tmp.name) / "clipseg-random")
+        subprocess.run(
+            [
+                sys.executable,
+                "-c",
+                "import sys; from pathlib import Path; "
+                "from bench.segment import build_random_clipseg; "
+                "build_random_clipseg(Path(sys.argv[1]))",
+                model,
+            ],
+            check=True,
+            capture_output=True,
+        )
+    rss0 = _peak_rss_mb()
+    seg = ClipSegSegmenter(model, threads=threads, dtype=dtype)
+    imgs = [_frame(size, k) for k in range(frames)]
+    ours = _timed(lambda f: seg.segment(f, labels), imgs, warmup=4)
+    rss_ours = _peak_rss_mb()
+    ref = ClipSegSegmenter(model, threads=threads, dtype="fp32")
+    std = _timed(lambda f: ref.segment_standard(f, labels), imgs[: std_frames + 1], warmup=1)
+    ours_fp32 = _timed(lambda f: ref.segment(f, labels), imgs[:6], warmup=1)
+    res = {
+        "backend": "clipseg",
+        "dtype": seg.dtype_name,
+        "size": size,
+        "prompts": prompts,
+        "threads": threads,
+        "ms_per_frame": statistics.median(ours),
+        "ms_p90": float(np.percentile(ours, 90)),
+        "peak_rss_mb": rss_ours,
+        "rss_before_load_mb": rss0,
+        "standard_fp32_ms_per_frame": statistics.median(std),
+        "ours_fp32_ms_per_frame": statistics.median(ours_fp32),
+        "speedup_vs_standard": statistics.median(std) / statistics.median(ours),
+        "peak_rss_with_reference_mb": _peak_rss_mb(),
+        "random_weights": tmp is not None,
+    }
+    if tmp is not None:
+        tmp.cleanup()
+    return res
+
+
+def run_color(size: int, prompts: int, frames: int = 60) -> dict[str, Any]:
+    from agent.perception.color import ColorSegmenter
+    from agent.perception.palette import DEFAULT_PALETTE
+
+    labels = tuple(DEFAULT_PALETTE)[:prompts]
+    seg = ColorSegmenter()
+    ms = _timed(lambda f: seg.segment(f, labels), [_frame(size, k) for k in range(frames)], 5)
+    return {
+        "backend": "color",
+        "size": size,
+        "prompts": len(labels),
+        "ms_per_frame": statistics.median(ms),
+        "ms_p90": float(np.percentile(ms, 90)),
+        "peak_rss_mb": _peak_rss_mb(),
+    }

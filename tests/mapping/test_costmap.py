@@ -1,0 +1,141 @@
+"""Semantic grid fusion, per-mode cost maps with the obstacle buffer, fields."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from agent.mapping.camera_model import Intrinsics, Mount, Pose
+from agent.mapping.costmap import CostParams, build_costmap, stop_signs, update_costmap
+from agent.mapping.grid import GridSpec, Window
+from agent.mapping.projection import Observation, project_frame
+from agent.mapping.semantic import SemanticGrid
+from agent.perception.color import ColorSegmenter
+from agent.perception.palette import DEFAULT_PALETTE
+from agent.rules import load_rules
+from sitl.render import render
+
+LABELS = ("grass", "sidewalk", "tree", "water", "stop_sign")
+RULES = load_rules("config/rules.yaml")
+
+
+def params(mode: str) -> CostParams:
+    return CostParams.from_mode(RULES.modes[mode], LABELS, RULES.obstacle_labels, 2.0)
+
+
+def truth_grid(spec: GridSpec, label_index: np.ndarray) -> SemanticGrid:
+    g = SemanticGrid(spec, LABELS)
+    g.set_truth(label_index)
+    return g
+
+
+def test_buffer_per_mode_and_costs():
+    spec = GridSpec.square(20, 0.25, -10, -10)
+    lab = np.zeros(spec.shape, int)  # grass
+    lab[:, 50:52] = 1  # a sidewalk strip
+    lab[40, 20] = 2  # one tree cell at (0.125, -4.875)
+    g = truth_grid(spec, lab)
+    normal = build_costmap(spec, g.probs, g.known, params("normal"))
+    low = build_costmap(spec, g.probs, g.known, params("low_battery"))
+    # rule 2: lethal within 1 m (normal) and 2 m (low battery) of the tree
+    for cm, r in ((normal, 1.0), (low, 2.0)):
+        i, j = np.nonzero(cm.lethal)
+        d = np.hypot((i - 40) * 0.25, (j - 20) * 0.25)
+        assert d.max() < r and cm.lethal[40, 20]
+        ring = np.abs(np.hypot(*np.mgrid[-20:21, -20:21] * 0.25) - (r + 0.2)) < 0.1
+        assert not cm.lethal[20:61, 0:41][ring].any()
+    # rule 5: sidewalk dearer than grass in normal mode, equal on low battery
+    assert normal.cost[10, 50] > normal.cost[10, 10]
+    assert low.cost[10, 50] == low.cost[10, 10] == pytest.approx(1.0)
+    assert normal.dist_o_at(np.array([0.125]), np.array([-3.875]))[0] == pytest.approx(
+        1.0, abs=0.01
+    )
+
+
+def test_unknown_cells_get_the_unknown_cost():
+    spec = GridSpec.square(10, 0.5, 0, 0)
+    g = SemanticGrid(spec, LABELS)
+    cm = build_costmap(spec, g.probs, g.known, params("normal"))
+    assert (cm.cost == 2.0).all() and not cm.known.any()
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 10_000))
+def test_incremental_update_equals_full_rebuild(seed):
+    rng = np.random.default_rng(seed)
+    spec = GridSpec.square(15, 0.25, 0, 0)
+    g = SemanticGrid(spec, LABELS)
+    lab = rng.integers(0, 2, spec.shape)
+    g.set_truth(lab)
+    cm = build_costmap(spec, g.probs, g.known, params("normal"))
+    i0, j0 = rng.integers(0, 50, 2)
+    win = Window(int(i0), int(i0) + 8, int(j0), int(j0) + 8)
+    probs = np.zeros((8, 8, 5), np.float32)
+    probs[..., 2] = rng.random((8, 8)) > 0.7  # some trees appear
+    probs[..., 0] = 1 - probs[..., 2]
+    obs = Observation(win, probs, np.ones((8, 8), bool))
+    g.update(obs, 1.0, weight=100.0)
+    inc, dirty = update_costmap(cm, g.probs, g.known, win)
+    full = build_costmap(spec, g.probs, g.known, params("normal"))
+    np.testing.assert_array_equal(inc.cost, full.cost)
+    np.testing.assert_allclose(inc.dist_o_m, full.dist_o_m, rtol=1e-6)  # OpenCV: 1 ulp
+
+
+def test_fusion_weights_decay_and_window():
+    spec = GridSpec.square(5, 0.5, 0, 0)
+    g = SemanticGrid(spec, ("a", "b"), decay_per_s=1.0)
+    p = np.zeros((2, 2, 2), np.float32)
+    p[..., 0] = 1
+    w = g.update(Observation(Window(0, 2, 0, 2), p, np.ones((2, 2), bool)), 0.0)
+    assert w == Window(0, 2, 0, 2) and g.known[:2, :2].all() and not g.known[2:].any()
+    q = np.zeros((2, 2, 2), np.float32)
+    q[..., 1] = 1
+    g.update(Observation(Window(0, 2, 0, 2), q, np.ones((2, 2), bool)), 5.0)
+    # after 5 s the old evidence has decayed: the new label dominates
+    assert g.probs[0, 0, 1] > 0.95
+    with pytest.raises(ValueError, match="non-finite"):
+        g.update(Observation(Window(0, 2, 0, 2), q * np.nan, np.ones((2, 2), bool)), 6.0)
+
+
+def test_stop_sign_components():
+    spec = GridSpec.square(10, 0.25, 0, 0)
+    lab = np.zeros(spec.shape, int)
+    lab[10:13, 20:23] = 4
+    lab[30:32, 5:7] = 4
+    g = truth_grid(spec, lab)
+    found = sorted(stop_signs(g.probs, g.known, spec, LABELS))
+    assert found == [pytest.approx((2.875, 5.375)), pytest.approx((7.75, 1.5))]
+
+
+def test_rendered_tree_lands_in_the_right_cells():
+    """Scene: grass with one 1 m tree crown at (12, 3). Render the camera view from a
+    known pose, segment it with the colour backend, project and fuse: the tree's cells are
+    centred within 0.3 m of the truth and cover its area within 30 %."""
+    spec = GridSpec.square(40, 0.1, -5, -20)
+    raster = np.zeros((*spec.shape, 3), np.uint8)
+    raster[:] = DEFAULT_PALETTE["grass"].bgr
+    ii, jj = np.mgrid[0 : spec.rows, 0 : spec.cols]
+    north = spec.origin_n_m + (ii + 0.5) * 0.1
+    east = spec.origin_e_m + (jj + 0.5) * 0.1
+    tree = np.hypot(north - 12.0, east - 3.0) < 0.5
+    raster[tree] = DEFAULT_PALETTE["tree"].bgr
+    intr = Intrinsics(352, 352, 300, 300, 176, 176)
+    mount = Mount(pitch_deg=45)
+    pose = Pose(2.0, 1.0, -8.0, 0.2)
+    frame = render(raster, spec, intr, mount, pose)
+    probs = ColorSegmenter().segment(frame, LABELS)
+    grid = GridSpec.square(40, 0.25, -5, -20)
+    sg = SemanticGrid(grid, LABELS)
+    sg.update(project_frame(probs, intr, mount, pose, grid), 0.0)
+    cm = build_costmap(grid, sg.probs, sg.known, params("normal"))
+    i, j = np.nonzero(cm.obstacle)
+    assert len(i) > 0
+    n_c = grid.origin_n_m + (i.mean() + 0.5) * 0.25
+    e_c = grid.origin_e_m + (j.mean() + 0.5) * 0.25
+    assert np.hypot(n_c - 12.0, e_c - 3.0) < 0.3
+    area = len(i) * 0.25**2
+    assert abs(area - np.pi * 0.25) / (np.pi * 0.25) < 0.3
+    assert cm.lethal[grid.cell_of(12.0, 3.0)]
+    assert not cm.lethal[grid.cell_of(12.0, 5.0)]  # 2 m away: outside the 1 m buffer

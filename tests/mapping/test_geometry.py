@@ -1,0 +1,76 @@
+"""Camera model and ground projection: known points land where they should."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from agent.mapping.camera_model import Intrinsics, Mount, Pose, image_to_ground, project
+from agent.mapping.grid import GridSpec
+from agent.mapping.projection import project_frame
+
+INTR = Intrinsics(352, 352, 300.0, 300.0, 176.0, 176.0)
+
+
+def test_nadir_camera_sees_the_point_below_at_the_centre():
+    pose = Pose(10.0, -4.0, -5.0, 0.3)
+    uv, ok = project(INTR, Mount(pitch_deg=90), pose, np.array([[10.0, -4.0, 0.0]]))
+    assert ok[0]
+    np.testing.assert_allclose(uv[0], [176.0, 176.0], atol=1e-9)
+    # 1 m forward (north at yaw 0) appears above the centre: image up = forward
+    uv, _ = project(INTR, Mount(pitch_deg=90), Pose(0, 0, -5, 0.0), np.array([[1.0, 0.0, 0.0]]))
+    np.testing.assert_allclose(uv[0], [176.0, 176.0 - 300.0 / 5.0], atol=1e-9)
+
+
+@pytest.mark.parametrize("pitch", [30.0, 60.0, 90.0])
+@pytest.mark.parametrize("yaw", [0.0, 1.0, -2.5])
+def test_project_and_back_to_the_ground(pitch, yaw):
+    mount = Mount(pitch_deg=pitch, forward_m=0.1, down_m=0.05)
+    pose = Pose(3.0, 2.0, -6.0, yaw)
+    rng = np.random.default_rng(0)
+    uv = rng.uniform([0, 200], [351, 351], (50, 2))
+    ground = image_to_ground(INTR, mount, pose, uv)
+    ok = np.isfinite(ground).all(axis=1)
+    assert ok.sum() > 40
+    pts = np.column_stack([ground[ok], np.zeros(ok.sum())])
+    back, front = project(INTR, mount, pose, pts)
+    assert front.all()
+    np.testing.assert_allclose(back, uv[ok], atol=1e-6)
+
+
+def test_pitched_camera_landmark_pixel():
+    """A landmark 10 m ahead of a camera 5 m up pitched so it looks at it: image centre."""
+    pitch = math.degrees(math.atan2(5.0, 10.0))
+    uv, ok = project(INTR, Mount(pitch_deg=pitch), Pose(0, 0, -5, 0), np.array([[10.0, 0.0, 0.0]]))
+    assert ok[0]
+    np.testing.assert_allclose(uv[0], [176.0, 176.0], atol=1e-9)
+
+
+def test_projected_window_and_horizon_mask():
+    grid = GridSpec.square(100, 0.25, -50, -50)
+    probs = np.ones((352, 352, 2), np.float32)
+    obs = project_frame(probs, INTR, Mount(pitch_deg=20), Pose(0, 0, -5, 0), grid, max_range_m=30)
+    assert not obs.window.empty and obs.valid.any()
+    i, j = np.nonzero(obs.valid)
+    north = grid.origin_n_m + (obs.window.i0 + i + 0.5) * 0.25
+    east = grid.origin_e_m + (obs.window.j0 + j + 0.5) * 0.25
+    assert north.min() > 0  # only ahead of the camera
+    assert np.hypot(north, east).max() <= 30.0 + 0.25
+    assert np.all(obs.probs[obs.valid] > 0.99)
+
+
+def test_bad_inputs():
+    grid = GridSpec.square(20, 0.25, -10, -10)
+    with pytest.raises(ValueError, match="float32"):
+        project_frame(np.ones((352, 352, 2)), INTR, Mount(), Pose(0, 0, -5, 0), grid)
+    with pytest.raises(ValueError, match="shape|\\(352"):
+        project_frame(np.ones((10, 10, 2), np.float32), INTR, Mount(), Pose(0, 0, -5, 0), grid)
+    with pytest.raises(ValueError, match="not finite"):
+        project_frame(
+            np.ones((352, 352, 2), np.float32), INTR, Mount(), Pose(math.nan, 0, -5, 0), grid
+        )
+    # on the ground: nothing is projected (not garbage)
+    obs = project_frame(np.ones((352, 352, 2), np.float32), INTR, Mount(), Pose(0, 0, 0, 0), grid)
+    assert obs.window.empty

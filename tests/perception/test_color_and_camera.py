@@ -1,0 +1,90 @@
+"""Colour segmenter on palette colours; OpenCV frame sources on a real file and a real
+MJPEG-over-HTTP stream."""
+
+from __future__ import annotations
+
+import time
+
+import cv2
+import numpy as np
+import pytest
+
+from agent.perception.camera import FrameSource
+from agent.perception.color import ColorSegmenter
+from agent.perception.palette import DEFAULT_PALETTE
+from agent.perception.segmenter import SegmenterError
+from sitl.mjpeg import MjpegServer
+
+LABELS = tuple(DEFAULT_PALETTE)
+
+
+def palette_frame(noise: float = 8.0, seed: int = 0) -> np.ndarray:
+    img = np.zeros((352, 352, 3), np.uint8)
+    width = 352 // len(LABELS)
+    for k, lab in enumerate(LABELS):
+        img[:, k * width : (k + 1) * width] = DEFAULT_PALETTE[lab].bgr
+    rng = np.random.default_rng(seed)
+    return np.clip(img + rng.normal(0, noise, img.shape), 0, 255).astype(np.uint8)
+
+
+def test_colour_segmenter_finds_each_label():
+    seg = ColorSegmenter()
+    p = seg.segment(palette_frame(), LABELS)
+    assert p.shape == (352, 352, 5) and p.dtype == np.float32
+    assert (p.sum(axis=2) <= 1.0 + 1e-5).all()
+    width = 352 // len(LABELS)
+    for k in range(len(LABELS)):
+        band = p[:, k * width + 5 : (k + 1) * width - 5]
+        assert (band.argmax(axis=2) == k).mean() > 0.95, LABELS[k]
+
+
+def test_colour_segmenter_rejects_unknown_labels_and_bad_frames():
+    seg = ColorSegmenter()
+    with pytest.raises(SegmenterError, match="no colour"):
+        seg.segment(palette_frame(), ("lava",))
+    with pytest.raises(ValueError):
+        seg.segment(np.zeros((10, 10, 4), np.uint8), LABELS)
+
+
+def test_file_source_reads_frames_and_counts_drops(tmp_path):
+    path = str(tmp_path / "clip.avi")
+    w = cv2.VideoWriter(path, cv2.VideoWriter_fourcc(*"MJPG"), 30, (160, 120))
+    for k in range(40):
+        f = np.full((120, 160, 3), k * 5, np.uint8)
+        w.write(f)
+    w.release()
+    with FrameSource(path, stale_after_s=0.5) as src:
+        first = src.wait_newer(-1, 5.0)
+        assert first is not None and first.image_bgr.shape == (120, 160, 3)
+        time.sleep(0.5)
+        st = src.status()
+    assert st.frames >= 40 - 1
+    assert st.dropped > 0  # nobody took most frames: they were replaced, not queued
+    assert st.reconnects >= 1  # the file ended: reported and retried
+
+
+def test_missing_source_is_reported_not_hidden(tmp_path):
+    with FrameSource(str(tmp_path / "none.avi"), stale_after_s=0.2, backoff_s=0.05) as src:
+        time.sleep(0.4)
+        st = src.status()
+    assert not st.connected and st.stalled and "cannot open" in st.error
+    assert st.reconnects >= 2
+
+
+def test_mjpeg_http_stream_through_opencv():
+    k = {"n": 0}
+
+    def frame():
+        k["n"] += 1
+        return np.full((96, 128, 3), (k["n"] * 7) % 255, np.uint8)
+
+    server = MjpegServer(frame, port=0, fps=20).start()
+    try:
+        with FrameSource(server.url, stale_after_s=1.0) as src:
+            f1 = src.wait_newer(-1, 10.0)
+            assert f1 is not None and f1.image_bgr.shape == (96, 128, 3)
+            f2 = src.wait_newer(f1.seq, 5.0)
+            assert f2 is not None and f2.t_s > f1.t_s
+            assert src.status().connected
+    finally:
+        server.stop()
