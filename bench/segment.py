@@ -88,7 +88,7 @@ def run_clipseg(
     prompts: int,
     threads: int,
     dtype: str,
-    frames: int = 12,
+    frames: int = 24,
     std_frames: int = 4,
 ) -> dict[str, Any]:
     from agent.perception.clipseg import ClipSegSegmenter
