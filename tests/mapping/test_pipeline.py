@@ -47,7 +47,7 @@ def test_stream_to_cost_maps():
     try:
         with FrameSource(server.url) as src:
             seq = -1
-            for k in range(6):
+            for _ in range(6):
                 f = src.wait_newer(seq, 10.0)
                 assert f is not None
                 seq = f.seq
