@@ -49,6 +49,9 @@ def main(
     ] = False,
 ) -> None:
     """safenav: STL-screened, monitored offboard flight for PX4."""
+    from .logs import configure_logging
+
+    configure_logging("info")  # to stderr: stdout stays for results (tables, JSON)
 
 
 def _fail(e: Exception) -> typer.Exit:

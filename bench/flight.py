@@ -25,7 +25,7 @@ from agent.estimation import StateEstimator
 from agent.link import StateSample
 from agent.pilot import Pilot, PilotConfig
 from agent.process import tune_for_control
-from agent.vehicle import MavsdkVehicle
+from agent.vehicle import MavsdkVehicle, route_mavsdk_logs
 
 
 def _free_port() -> int:
@@ -124,6 +124,7 @@ def _hover_intervals(pilot_intervals: np.ndarray) -> dict[str, float]:
 
 def run(hover_s: float = 20.0) -> dict[str, Any]:
     tune_for_control()  # as the agent's flight process does
+    route_mavsdk_logs()
     idle = asyncio.run(_flight(hover_s, load=False))
     loaded = asyncio.run(_flight(hover_s, load=True))
     return {
