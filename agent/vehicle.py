@@ -28,6 +28,7 @@ from mavsdk.plugins.offboard import OffboardError, VelocityNedYaw
 from .channels import Broadcast
 from .clock import Clock, LoopClock
 from .link import (
+    AttitudeSample,
     BatterySample,
     CommandRejected,
     ConnectTimeout,
@@ -62,17 +63,21 @@ class MavsdkVehicle:
     def __init__(
         self,
         url: str = "udpin://0.0.0.0:14540",
+        raw_peer: Callable[[Any], Any] | None = None,
         clock: Clock | None = None,
         connect_timeout_s: float = 30.0,
         command_timeout_s: float = 5.0,
     ) -> None:
         self.url = url
+        self.raw_peer = raw_peer  # for raw://: builds the in-process peer from MAVSDK's core
+        self._peer_task: asyncio.Task[None] | None = None
         self.clock = clock or LoopClock()
         self.connect_timeout_s = connect_timeout_s
         self.command_timeout_s = command_timeout_s
         self.mavsdk: Mavsdk | None = None
         self._state: Broadcast[StateSample] = Broadcast()
         self._battery: Broadcast[BatterySample] = Broadcast()
+        self._attitude: Broadcast[AttitudeSample] = Broadcast()
         self._status: Broadcast[StatusSample] = Broadcast()
         self._texts: Broadcast[StatusText] = Broadcast()
         self.connected: Broadcast[bool] = Broadcast()
@@ -88,6 +93,10 @@ class MavsdkVehicle:
     async def connect(self) -> None:
         cfg = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
         self.mavsdk = Mavsdk(cfg)
+        if self.url.startswith("raw://") and self.raw_peer is not None:
+            # subscribed before the connection exists, or MAVSDK has nowhere to send
+            peer = self.raw_peer(self.mavsdk._mavsdk)  # bytes in and out of MAVSDK's core
+            self._peer_task = asyncio.create_task(peer.run(), name="raw-peer")
         try:
             await self.mavsdk.add_any_connection(self.url)
         except Exception as e:
@@ -111,6 +120,10 @@ class MavsdkVehicle:
             ),
             asyncio.create_task(
                 self._pump(tel.subscribe_battery(), self._on_battery), name="mavsdk-battery"
+            ),
+            asyncio.create_task(
+                self._pump(tel.subscribe_attitude_euler(), self._on_attitude),
+                name="mavsdk-attitude",
             ),
             asyncio.create_task(
                 self._pump(tel.subscribe_flight_mode(), self._on_mode), name="mavsdk-mode"
@@ -152,6 +165,13 @@ class MavsdkVehicle:
             BatterySample(self.clock.now(), float(b.remaining_percent), float(b.voltage_v))
         )
 
+    def _on_attitude(self, a: Any) -> None:
+        self._attitude.publish(
+            AttitudeSample(
+                self.clock.now(), float(a.roll_deg), float(a.pitch_deg), float(a.yaw_deg)
+            )
+        )
+
     def _publish_status(self) -> None:
         self._status.publish(StatusSample(self.clock.now(), self._mode, self._armed, self._landed))
 
@@ -177,6 +197,9 @@ class MavsdkVehicle:
 
     def batteries(self) -> AsyncIterator[BatterySample]:
         return self._battery.subscribe()
+
+    def attitudes(self) -> AsyncIterator[AttitudeSample]:
+        return self._attitude.subscribe()
 
     def statuses(self) -> AsyncIterator[StatusSample]:
         return self._status.subscribe()
@@ -307,6 +330,11 @@ class MavsdkVehicle:
             with contextlib.suppress(asyncio.CancelledError):
                 await t
         self._pumps = []
+        if self._peer_task is not None:
+            self._peer_task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._peer_task
+            self._peer_task = None
         if self.mavsdk is not None:
             self.mavsdk.destroy()
             self.mavsdk = None

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import time
+from collections import deque
 from collections.abc import Callable
 from typing import Any
 
@@ -76,7 +77,7 @@ class RawVehicle:
         self._raw = mavsdk_raw  # the sync mavsdk.Mavsdk behind mavsdk.asyncio.Mavsdk
         self.clock = clock
         self.sim = SimPX4(self.params, clock, self._to_mavsdk)
-        self._inbox: list[bytes] = []
+        self._inbox: deque[bytes] = deque()  # filled from MAVSDK's thread
         self._handle = self._raw.subscribe_raw_bytes_to_be_sent(self._inbox.append)
 
     def _to_mavsdk(self, data: bytes) -> None:
@@ -92,7 +93,7 @@ class RawVehicle:
             self._raw.unsubscribe_raw_bytes_to_be_sent(self._handle)
 
     def step(self) -> None:
-        inbox, self._inbox = self._inbox, []
-        for data in inbox:
-            self.sim.receive(data)
+        inbox = self._inbox
+        while inbox:
+            self.sim.receive(inbox.popleft())
         self.sim.tick()

@@ -77,7 +77,9 @@ class ClipSegSegmenter:
         try:
             self.processor = tf.CLIPSegProcessor.from_pretrained(str(model))
             # loaded in the target dtype: no fp32 copy first (halves the peak memory in bf16)
-            self.model = tf.CLIPSegForImageSegmentation.from_pretrained(str(model), dtype=self.dtype)
+            self.model = tf.CLIPSegForImageSegmentation.from_pretrained(
+                str(model), dtype=self.dtype
+            )
         except (OSError, ValueError) as e:
             raise SegmenterError(f"cannot load CLIPSeg from {model!r}: {e}") from e
         self.model.eval().to(self.dtype)
