@@ -127,10 +127,9 @@ class Scene:
         img[self.labels == 4] = DEFAULT_PALETTE["stop_sign"].bgr
         # texture and lighting: fine noise plus a slow brightness field
         img += rng.normal(0, 6.0, img.shape).astype(np.float32)
-        light = cv2.GaussianBlur(
-            rng.normal(0, 1, self.spec.shape).astype(np.float32), (0, 0), max(1.0, 3.0 / res)
-        )
-        light *= 0.08 / max(float(np.abs(light).max()), 1e-6)
+        noise = np.asarray(rng.normal(0, 1, self.spec.shape), np.float32)
+        light = np.asarray(cv2.GaussianBlur(noise, (0, 0), max(1.0, 3.0 / res)), np.float32)
+        light = light * np.float32(0.08 / max(float(np.abs(light).max()), 1e-6))
         img *= (1.0 + light)[:, :, None]
         return np.clip(img, 0, 255).astype(np.uint8)
 
