@@ -215,6 +215,23 @@ def bench_costmap(
     )
 
 
+@bench_app.command("render")
+def bench_render(
+    json_out: Annotated[bool, typer.Option("--json", help="print JSON")] = False,
+) -> None:
+    """Simulated camera: render time per 640x480 frame of the paper scene."""
+    from bench import render
+
+    res = render.run()
+    typer.echo(
+        json.dumps(res, indent=2)
+        if json_out
+        else "\n".join(
+            f"{k}: {v:.2f}" if isinstance(v, float) else f"{k}: {v}" for k, v in res.items()
+        )
+    )
+
+
 @bench_app.command("flight")
 def bench_flight(
     json_out: Annotated[bool, typer.Option("--json", help="print JSON instead of a table")] = False,

@@ -16,9 +16,71 @@ def _addr(text: str) -> tuple[str, int]:
     return (host or "127.0.0.1", int(port))
 
 
+def _scenario_params(scenario: str | None, base: SimParams) -> SimParams:
+    """Wind, battery and vehicle faults of a scenario applied to the vehicle's parameters."""
+    if scenario is None:
+        return base
+    from .dynamics import DynamicsParams
+    from .scenario import load_scenario, scenario_path
+
+    sc = load_scenario(scenario_path(scenario))
+    base.dynamics = DynamicsParams(
+        wind_north_m_s=sc.wind.north_m_s,
+        wind_east_m_s=sc.wind.east_m_s,
+        gust_m_s=sc.wind.gust_m_s,
+        gust_period_s=sc.wind.gust_period_s,
+    )
+    base.battery = BatteryParams(
+        start_percent=sc.battery.start_percent,
+        drain_factor=sc.battery.drain_factor,
+        noise_percent=sc.battery.noise_percent,
+    )
+    base.faults += [
+        Fault(f.kind, f.start_s, f.duration_s, f.magnitude)
+        for f in sc.faults
+        if f.kind != "camera_dropout"
+    ]
+    return base
+
+
+def _camera(
+    scenario: str, config: str, port: int, fps: float, pose: object, clock: object
+) -> object:
+    from agent.config import load_config
+
+    from .camera_stream import SimCamera
+    from .mjpeg import MjpegServer
+    from .scenario import load_scenario, scenario_path
+    from .world import Scene
+
+    cfg = load_config(config)
+    scene = Scene(load_scenario(scenario_path(scenario)))
+    cam = SimCamera(scene, cfg.camera, pose, clock)  # type: ignore[arg-type]
+    server = MjpegServer(cam.next_frame, port=port, fps=fps).start()
+    print(f"simulated camera ({scene.scenario.name}): {server.url}", flush=True)
+    return server
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(prog="python -m sitl", description=__doc__)
     sub = ap.add_subparsers(dest="cmd", required=True)
+    cam = sub.add_parser("camera", help="render a scenario from a MAVLink pose as MJPEG")
+    cam.add_argument("--scenario", default="paper")
+    cam.add_argument(
+        "--mavlink",
+        default="udpin://0.0.0.0:14550",
+        help="MAVLink stream with LOCAL_POSITION_NED and ATTITUDE (e.g. PX4 SITL)",
+    )
+    cam.add_argument("--config", default="config/agent.yaml", help="the agent's camera settings")
+    cam.add_argument("--port", type=int, default=8554)
+    cam.add_argument("--fps", type=float, default=10.0)
+    run = sub.add_parser("run", help="simulated vehicle and camera for `safenav run`")
+    run.add_argument("--scenario", default="paper")
+    run.add_argument("--config", default="config/agent.yaml")
+    run.add_argument("--listen", type=_addr, default=DEFAULT_LISTEN)
+    run.add_argument("--send-to", type=_addr, default=DEFAULT_SEND_TO)
+    run.add_argument("--camera-port", type=int, default=8554)
+    run.add_argument("--fps", type=float, default=10.0)
     v = sub.add_parser("vehicle", help="simulated PX4 vehicle on UDP")
     v.add_argument(
         "--listen",
@@ -37,6 +99,7 @@ def main(argv: list[str] | None = None) -> None:
     v.add_argument("--battery-failsafe", choices=["hold", "land", "none"], default="hold")
     v.add_argument("--position-noise", type=float, default=0.02, help="std, m")
     v.add_argument("--seed", type=int, default=0)
+    v.add_argument("--scenario", default=None, help="take wind, battery and faults from it")
     v.add_argument(
         "--fault",
         action="append",
@@ -45,6 +108,12 @@ def main(argv: list[str] | None = None) -> None:
         help="e.g. link_loss:30:3 or gps_noise:20:5:1.5 (repeatable)",
     )
     args = ap.parse_args(argv)
+    if args.cmd == "camera":
+        _run_camera(args)
+        return
+    if args.cmd == "run":
+        _run_all(args)
+        return
     faults = []
     for f in args.fault:
         kind, start, dur, *mag = f.split(":")
@@ -56,6 +125,7 @@ def main(argv: list[str] | None = None) -> None:
         faults=faults,
         battery=BatteryParams(start_percent=args.battery_start, drain_factor=args.battery_drain),
     )
+    params = _scenario_params(args.scenario, params)
     print(
         f"simulated PX4 vehicle: listening on {args.listen[0]}:{args.listen[1]}, "
         f"sending to {args.send_to[0]}:{args.send_to[1]}",
@@ -63,6 +133,47 @@ def main(argv: list[str] | None = None) -> None:
     )
     with contextlib.suppress(KeyboardInterrupt):
         asyncio.run(UdpVehicle(params, args.listen, args.send_to).run())
+
+
+def _run_camera(args: argparse.Namespace) -> None:
+    import time
+
+    from .camera_stream import MavlinkPose
+
+    pose = MavlinkPose(args.mavlink)
+    server = _camera(args.scenario, args.config, args.port, args.fps, pose, None)
+    with contextlib.suppress(KeyboardInterrupt):
+        while True:
+            time.sleep(1)
+    server.stop()  # type: ignore[attr-defined]
+    pose.close()
+
+
+def _run_all(args: argparse.Namespace) -> None:
+    from agent.mapping.camera_model import Pose
+
+    params = _scenario_params(args.scenario, SimParams())
+    vehicle = UdpVehicle(params, args.listen, args.send_to)
+
+    def pose() -> Pose | None:
+        sim = vehicle.sim
+        if sim is None:
+            return None
+        n, e, d = sim.state.pos_ned_m
+        return Pose(n, e, d, sim.state.yaw_rad)
+
+    def sim_time() -> float:
+        return vehicle.sim.t_s if vehicle.sim is not None else 0.0
+
+    server = _camera(args.scenario, args.config, args.camera_port, args.fps, pose, sim_time)
+    print(
+        f"simulated PX4 vehicle: listening on {args.listen[0]}:{args.listen[1]}, "
+        f"sending to {args.send_to[0]}:{args.send_to[1]}",
+        flush=True,
+    )
+    with contextlib.suppress(KeyboardInterrupt):
+        asyncio.run(vehicle.run())
+    server.stop()  # type: ignore[attr-defined]
 
 
 if __name__ == "__main__":

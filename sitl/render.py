@@ -42,6 +42,24 @@ def render(
         out = cv2.GaussianBlur(out, (0, 0), blur_px)
     if noise_std > 0:
         rng = rng or np.random.default_rng()
-        noise = np.asarray(rng.normal(0.0, noise_std, out.shape), np.float32)
-        out = np.clip(out.astype(np.float32) + noise, 0, 255).astype(np.uint8)
+        pos, neg = _noise_bank(out.shape, noise_std)[int(rng.integers(0, _BANK))]
+        out = cv2.subtract(cv2.add(out, pos), neg)  # saturating, a fraction of a millisecond
     return out
+
+
+_BANK = 8
+_banks: dict[tuple[tuple[int, ...], float], list[tuple[np.ndarray, np.ndarray]]] = {}
+
+
+def _noise_bank(shape: tuple[int, ...], std: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """A few frames of Gaussian sensor noise, made once and reused (drawing fresh noise
+    for every pixel of every frame cost 13 ms at 640x480)."""
+    key = (tuple(shape), float(std))
+    if key not in _banks:
+        g = np.random.default_rng(12345)
+        bank = []
+        for _ in range(_BANK):
+            n = np.rint(g.normal(0.0, std, shape))
+            bank.append((np.clip(n, 0, 255).astype(np.uint8), np.clip(-n, 0, 255).astype(np.uint8)))
+        _banks[key] = bank
+    return _banks[key]
