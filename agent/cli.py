@@ -232,6 +232,20 @@ def bench_render(
     )
 
 
+@bench_app.command("lockstep")
+def bench_lockstep(
+    scenario: Annotated[str, typer.Option(help="scenario name or file")] = "paper",
+    json_out: Annotated[bool, typer.Option("--json", help="print JSON")] = False,
+) -> None:
+    """Lockstep simulation speed-up over real time (vehicle, camera, pilot, perception)."""
+    from bench import lockstep
+
+    res = lockstep.run(scenario)
+    typer.echo(
+        json.dumps(res, indent=2) if json_out else "\n".join(f"{k}: {v}" for k, v in res.items())
+    )
+
+
 @bench_app.command("flight")
 def bench_flight(
     json_out: Annotated[bool, typer.Option("--json", help="print JSON instead of a table")] = False,

@@ -66,6 +66,7 @@ class StateEstimator:
         self.kf: KalmanFilter | None = None
         self.t_s = -math.inf
         self.rejected: dict[str, int] = {}
+        self._q_cache: dict[float, np.ndarray] = {}
         self._streak = 0
 
     @staticmethod
@@ -76,13 +77,20 @@ class StateEstimator:
 
     def _Q(self, dt: float) -> np.ndarray:
         """Discrete white-noise acceleration, per axis [[dt^4/4, dt^3/2], [dt^3/2, dt^2]]
-        (filterpy's Q_discrete_white_noise(dim=2)), laid out for (n, e, d, vn, ve, vd)."""
+        (filterpy's Q_discrete_white_noise(dim=2)), laid out for (n, e, d, vn, ve, vd).
+        Cached per dt (to the microsecond): telemetry arrives at a few fixed periods."""
+        key = round(dt, 6)
+        cached = self._q_cache.get(key)
+        if cached is not None:
+            return cached
         q = Q_discrete_white_noise(dim=2, dt=dt, var=self.q**2)
         Q = np.zeros((6, 6))
         i3 = np.eye(3)
         Q[0:3, 0:3] = q[0, 0] * i3
         Q[0:3, 3:6] = Q[3:6, 0:3] = q[0, 1] * i3
         Q[3:6, 3:6] = q[1, 1] * i3
+        if len(self._q_cache) < 256:
+            self._q_cache[key] = Q
         return Q
 
     def _init(self, s: StateSample) -> None:

@@ -49,16 +49,18 @@ class ColorSegmenter:
             lut[..., k] = np.exp(-0.5 * d2)
         total = lut.sum(axis=3, keepdims=True)
         lut /= np.maximum(total, 1.0)  # probabilities of exclusive labels sum to at most 1
-        self._luts[labels] = lut
-        return lut
+        planar = np.ascontiguousarray(lut.reshape(BINS**3, len(labels)).T)  # (n, BINS^3)
+        self._luts[labels] = planar
+        return planar
 
     def segment(self, frame_bgr: np.ndarray, labels: tuple[str, ...]) -> np.ndarray:
         frame = check_frame(frame_bgr)
         lut = self._lut(tuple(labels))
         hsv = np.asarray(cv2.cvtColor(frame, cv2.COLOR_BGR2HSV_FULL), np.uint8)  # H 0-255 too
         q = np.right_shift(hsv, 3).astype(np.intp)
-        probs = lut[q[..., 0], q[..., 1], q[..., 2]]
+        flat = (q[..., 0] << 10) | (q[..., 1] << 5) | q[..., 2]  # one index into the table
+        planar = np.take(lut, flat, axis=1)  # (n, H, W): each label contiguous
         if self.kernel is not None:
-            for k in range(probs.shape[2]):
-                probs[..., k] = cv2.morphologyEx(probs[..., k], cv2.MORPH_OPEN, self.kernel)
-        return probs
+            for k in range(planar.shape[0]):
+                cv2.morphologyEx(planar[k], cv2.MORPH_OPEN, self.kernel, dst=planar[k])
+        return np.ascontiguousarray(planar.transpose(1, 2, 0))
