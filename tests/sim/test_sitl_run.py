@@ -67,3 +67,26 @@ def test_sitl_run_serves_vehicle_and_camera():
         proc.terminate()
         proc.wait(timeout=10)
         time.sleep(0.1)
+
+
+def test_sitl_camera_renders_from_a_mavlink_pose():
+    """`python -m sitl camera --mavlink ...` beside any PX4 (here the simulated one)."""
+    p_in, p_pose = free_udp_port(), free_udp_port()
+    cam_port = free_udp_port()
+    veh = subprocess.Popen([sys.executable, "-m", "sitl", "vehicle", "--listen",
+                            f"127.0.0.1:{p_in}", "--send-to", f"127.0.0.1:{p_pose}"],
+                           stdout=subprocess.DEVNULL)
+    cam = subprocess.Popen([sys.executable, "-m", "sitl", "camera", "--scenario", "paper",
+                            "--mavlink", f"udpin://0.0.0.0:{p_pose}", "--port", str(cam_port)],
+                           stdout=subprocess.PIPE, text=True)
+    try:
+        line = cam.stdout.readline()
+        assert "simulated camera (paper)" in line
+        url = line.split(": ", 1)[1].strip()
+        with FrameSource(url) as src:
+            f = src.wait_newer(-1, 15.0)  # frames start once the first pose arrived
+            assert f is not None and f.image_bgr.shape == (352, 352, 3)
+    finally:
+        for p in (cam, veh):
+            p.terminate()
+            p.wait(timeout=10)
