@@ -54,6 +54,16 @@ def main(
     configure_logging("info")  # to stderr: stdout stays for results (tables, JSON)
 
 
+def _echo_result(res: dict[str, object], json_out: bool) -> None:
+    """A benchmark's result as JSON, or one `key: value` line each."""
+    if json_out:
+        typer.echo(json.dumps(res, indent=2))
+        return
+    typer.echo(
+        "\n".join(f"{k}: {v:.2f}" if isinstance(v, float) else f"{k}: {v}" for k, v in res.items())
+    )
+
+
 def _fail(e: Exception) -> typer.Exit:
     typer.echo(f"error: {e}", err=True)
     return typer.Exit(2)
@@ -189,13 +199,7 @@ def bench_segment(
         res = segment.run_clipseg(None if random_weights else model, size, prompts, threads, dtype)
     else:
         raise _fail(ValueError(f"unknown backend {backend!r}; expected clipseg or color"))
-    typer.echo(
-        json.dumps(res, indent=2)
-        if json_out
-        else "\n".join(
-            f"{k}: {v:.2f}" if isinstance(v, float) else f"{k}: {v}" for k, v in res.items()
-        )
-    )
+    _echo_result(res, json_out)
 
 
 @bench_app.command("costmap")
@@ -206,13 +210,7 @@ def bench_costmap(
     from bench import costmap
 
     res = costmap.run()
-    typer.echo(
-        json.dumps(res, indent=2)
-        if json_out
-        else "\n".join(
-            f"{k}: {v:.2f}" if isinstance(v, float) else f"{k}: {v}" for k, v in res.items()
-        )
-    )
+    _echo_result(res, json_out)
 
 
 @bench_app.command("render")
@@ -223,13 +221,7 @@ def bench_render(
     from bench import render
 
     res = render.run()
-    typer.echo(
-        json.dumps(res, indent=2)
-        if json_out
-        else "\n".join(
-            f"{k}: {v:.2f}" if isinstance(v, float) else f"{k}: {v}" for k, v in res.items()
-        )
-    )
+    _echo_result(res, json_out)
 
 
 @bench_app.command("lockstep")
@@ -241,9 +233,7 @@ def bench_lockstep(
     from bench import lockstep
 
     res = lockstep.run(scenario)
-    typer.echo(
-        json.dumps(res, indent=2) if json_out else "\n".join(f"{k}: {v}" for k, v in res.items())
-    )
+    _echo_result(res, json_out)
 
 
 @bench_app.command("flight")

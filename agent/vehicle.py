@@ -40,6 +40,7 @@ from .link import (
     VelocitySetpoint,
 )
 from .logs import get_logger
+from .telemetry_hub import TelemetryHub
 
 log = get_logger("vehicle")
 T = TypeVar("T")
@@ -57,7 +58,7 @@ def route_mavsdk_logs() -> None:
     mavsdk.log_subscribe(handler)
 
 
-class MavsdkVehicle:
+class MavsdkVehicle(TelemetryHub):
     """A PX4 vehicle through MAVSDK."""
 
     def __init__(
@@ -68,6 +69,7 @@ class MavsdkVehicle:
         connect_timeout_s: float = 30.0,
         command_timeout_s: float = 5.0,
     ) -> None:
+        super().__init__()
         self.url = url
         self.raw_peer = raw_peer  # for raw://: builds the in-process peer from MAVSDK's core
         self._peer_task: asyncio.Task[None] | None = None
@@ -75,11 +77,6 @@ class MavsdkVehicle:
         self.connect_timeout_s = connect_timeout_s
         self.command_timeout_s = command_timeout_s
         self.mavsdk: Mavsdk | None = None
-        self._state: Broadcast[StateSample] = Broadcast()
-        self._battery: Broadcast[BatterySample] = Broadcast()
-        self._attitude: Broadcast[AttitudeSample] = Broadcast()
-        self._status: Broadcast[StatusSample] = Broadcast()
-        self._texts: Broadcast[StatusText] = Broadcast()
         self.connected: Broadcast[bool] = Broadcast()
         self._pumps: list[asyncio.Task[None]] = []
         self._wd_stop: threading.Event | None = None
@@ -192,24 +189,6 @@ class MavsdkVehicle:
         self._texts.publish(StatusText(self.clock.now(), sev, str(t.text)))
 
     # -- streams ---------------------------------------------------------------------------
-    def states(self) -> AsyncIterator[StateSample]:
-        return self._state.subscribe()
-
-    def batteries(self) -> AsyncIterator[BatterySample]:
-        return self._battery.subscribe()
-
-    def attitudes(self) -> AsyncIterator[AttitudeSample]:
-        return self._attitude.subscribe()
-
-    def statuses(self) -> AsyncIterator[StatusSample]:
-        return self._status.subscribe()
-
-    def status_texts(self) -> AsyncIterator[StatusText]:
-        return self._texts.subscribe()
-
-    @property
-    def last_status(self) -> StatusSample | None:
-        return self._status.last
 
     # -- requests --------------------------------------------------------------------------
     async def _request(self, name: str, call: Callable[[], Awaitable[T]]) -> T:

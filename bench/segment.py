@@ -44,44 +44,6 @@ def _timed(fn: Any, frames: list[np.ndarray], warmup: int) -> list[float]:
     return out
 
 
-def build_random_clipseg(folder: Path) -> Path:
-    """The real-size architecture with random weights, saved like a downloaded checkpoint."""
-    import json
-    import string
-
-    import torch
-    from transformers import (
-        CLIPSegConfig,
-        CLIPSegForImageSegmentation,
-        CLIPSegProcessor,
-        CLIPTokenizer,
-        ViTImageProcessor,
-    )
-
-    folder.mkdir(parents=True, exist_ok=True)
-    vocab: dict[str, int] = {}
-    for c in [*string.ascii_lowercase, " "]:
-        vocab.setdefault(c, len(vocab))
-        vocab.setdefault(c + "</w>", len(vocab))
-    vocab["<|startoftext|>"] = len(vocab)
-    vocab["<|endoftext|>"] = len(vocab)
-    (folder / "vocab.json").write_text(json.dumps(vocab))
-    (folder / "merges.txt").write_text("#version: 0.2\n")
-    tok = CLIPTokenizer(str(folder / "vocab.json"), str(folder / "merges.txt"))
-    torch.manual_seed(0)
-    cfg = CLIPSegConfig(use_complex_transposed_convolution=True)  # rd64-refined's shape
-    CLIPSegForImageSegmentation(cfg).eval().save_pretrained(folder)
-    CLIPSegProcessor(
-        image_processor=ViTImageProcessor(
-            size={"height": 352, "width": 352},
-            image_mean=[0.485, 0.456, 0.406],
-            image_std=[0.229, 0.224, 0.225],
-        ),
-        tokenizer=tok,
-    ).save_pretrained(folder)
-    return folder
-
-
 def run_clipseg(
     model: str | None,
     size: int,
@@ -103,8 +65,7 @@ def run_clipseg(
                 sys.executable,
                 "-c",
                 "import sys; from pathlib import Path; "
-                "from bench.segment import build_random_clipseg; "
-                "build_random_clipseg(Path(sys.argv[1]))",
+                "from bench.clipseg_models import real_size; real_size(Path(sys.argv[1]))",
                 model,
             ],
             check=True,

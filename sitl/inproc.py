@@ -13,12 +13,10 @@ import asyncio
 import contextlib
 import math
 from collections import deque
-from collections.abc import AsyncIterator
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from agent.channels import Broadcast
 from agent.link import (
     AttitudeSample,
     BatterySample,
@@ -30,6 +28,7 @@ from agent.link import (
     VehicleError,
     VelocitySetpoint,
 )
+from agent.telemetry_hub import TelemetryHub
 
 from .px4 import SENSORS, SimParams, SimPX4
 from .px4_modes import MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MAV_MODE_FLAG_SAFETY_ARMED, Px4Mode
@@ -52,10 +51,11 @@ RESULTS = {
 VELOCITY_ONLY = 0b0000_1101_1100_0111  # ignore position, acceleration, yaw rate
 
 
-class InProcessVehicle:
+class InProcessVehicle(TelemetryHub):
     def __init__(
         self, params: SimParams | None = None, ack_timeout_s: float = 0.7, retries: int = 3
     ) -> None:
+        super().__init__()
         self.params = params or SimParams()
         self.ack_timeout_s = ack_timeout_s
         self.retries = retries
@@ -65,11 +65,6 @@ class InProcessVehicle:
         self._inbox: deque[bytes] = deque()
         self._acks: dict[int, asyncio.Future[int]] = {}
         self._params_echo: dict[str, asyncio.Event] = {}
-        self._state: Broadcast[StateSample] = Broadcast()
-        self._attitude: Broadcast[AttitudeSample] = Broadcast()
-        self._battery: Broadcast[BatterySample] = Broadcast()
-        self._status: Broadcast[StatusSample] = Broadcast()
-        self._texts: Broadcast[StatusText] = Broadcast()
         self._mode, self._armed, self._landed = "UNKNOWN", False, "UNKNOWN"
         self._healthy = self._home = False
         self._setpoint: VelocitySetpoint | None = None
@@ -293,18 +288,3 @@ class InProcessVehicle:
 
     def stop_watchdog(self) -> None:
         self._wd_timeout = None
-
-    def states(self) -> AsyncIterator[StateSample]:
-        return self._state.subscribe()
-
-    def attitudes(self) -> AsyncIterator[AttitudeSample]:
-        return self._attitude.subscribe()
-
-    def batteries(self) -> AsyncIterator[BatterySample]:
-        return self._battery.subscribe()
-
-    def statuses(self) -> AsyncIterator[StatusSample]:
-        return self._status.subscribe()
-
-    def status_texts(self) -> AsyncIterator[StatusText]:
-        return self._texts.subscribe()

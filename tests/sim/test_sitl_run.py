@@ -73,12 +73,35 @@ def test_sitl_camera_renders_from_a_mavlink_pose():
     """`python -m sitl camera --mavlink ...` beside any PX4 (here the simulated one)."""
     p_in, p_pose = free_udp_port(), free_udp_port()
     cam_port = free_udp_port()
-    veh = subprocess.Popen([sys.executable, "-m", "sitl", "vehicle", "--listen",
-                            f"127.0.0.1:{p_in}", "--send-to", f"127.0.0.1:{p_pose}"],
-                           stdout=subprocess.DEVNULL)
-    cam = subprocess.Popen([sys.executable, "-m", "sitl", "camera", "--scenario", "paper",
-                            "--mavlink", f"udpin://0.0.0.0:{p_pose}", "--port", str(cam_port)],
-                           stdout=subprocess.PIPE, text=True)
+    veh = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sitl",
+            "vehicle",
+            "--listen",
+            f"127.0.0.1:{p_in}",
+            "--send-to",
+            f"127.0.0.1:{p_pose}",
+        ],
+        stdout=subprocess.DEVNULL,
+    )
+    cam = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sitl",
+            "camera",
+            "--scenario",
+            "paper",
+            "--mavlink",
+            f"udpin://0.0.0.0:{p_pose}",
+            "--port",
+            str(cam_port),
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         line = cam.stdout.readline()
         assert "simulated camera (paper)" in line
