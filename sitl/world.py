@@ -160,3 +160,20 @@ class Scene:
 
     def obstacle_cells(self) -> np.ndarray:
         return np.isin(self.labels, [LABELS.index(o) for o in OBSTACLES])
+
+
+class TruthView:
+    """The scene's ground truth as the map view the agent's signals read (for T&E)."""
+
+    def __init__(self, scene: Scene) -> None:
+        self.scene = scene
+
+    def dist_o_m(self, north_m: float, east_m: float) -> float:
+        return self.scene.dist_o_m(north_m, east_m)
+
+    def label_probability(self, label: str, north_m: float, east_m: float) -> float:
+        return 1.0 if self.scene.label_at(north_m, east_m) == label else 0.0
+
+    @property
+    def stop_signs(self) -> list[tuple[float, float]]:
+        return self.scene.stop_signs

@@ -1,0 +1,84 @@
+"""The ONE place STL signals come from: (position, velocity) samples and a map view become
+the signals the rules file declares (`speed_kph`, `dist_o_m`, the label probabilities such as
+`sidewalk` and `grass`, `stop_obs`, `at_stop`). Planning feeds it a planned trajectory, flight
+feeds it the state estimate, T&E feeds it the ground truth: the same code, so a rule means
+the same thing everywhere.
+
+Stop signs: `stop_obs` is 1 while a stop sign not yet served is within `approach_m` and not
+behind the vehicle; `at_stop` is 1 at the sample where the vehicle has stopped within
+`at_stop_m` of such a sign, which serves it (so rule 4.2 asks for the pause after arriving,
+and leaving the sign afterwards is no violation).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from .planning.trajectory import Trajectory
+
+KPH_PER_M_S = 3.6
+
+
+class MapView(Protocol):
+    """What the signals read from a map: believed (cost map + semantic grid) or true (scene)."""
+
+    def dist_o_m(self, north_m: float, east_m: float) -> float: ...
+    def label_probability(self, label: str, north_m: float, east_m: float) -> float: ...
+    @property
+    def stop_signs(self) -> Sequence[tuple[float, float]]: ...
+
+
+@dataclass(frozen=True)
+class SignalParams:
+    labels: tuple[str, ...] = ("sidewalk", "grass")  # label signals to derive
+    approach_m: float = 3.0
+    at_stop_m: float = 1.0
+    stopped_kph: float = 0.2  # as the rules file's `stopped` definition
+
+
+class SignalDeriver:
+    """Stateful over one run (which stop signs were served): call `step` in time order."""
+
+    def __init__(self, view: MapView, params: SignalParams | None = None) -> None:
+        self.view = view
+        self.p = params or SignalParams()
+        self.served: set[int] = set()
+
+    def step(
+        self, north_m: float, east_m: float, north_m_s: float, east_m_s: float
+    ) -> dict[str, float]:
+        speed_kph = math.hypot(north_m_s, east_m_s) * KPH_PER_M_S
+        out = {"speed_kph": speed_kph, "dist_o_m": float(self.view.dist_o_m(north_m, east_m))}
+        for lab in self.p.labels:
+            out[lab] = float(self.view.label_probability(lab, north_m, east_m))
+        stop_obs = at_stop = 0.0
+        for k, (sn, se) in enumerate(self.view.stop_signs):
+            if k in self.served:
+                continue
+            d = math.hypot(sn - north_m, se - east_m)
+            ahead = (sn - north_m) * north_m_s + (se - east_m) * east_m_s >= 0
+            if d <= self.p.approach_m and (ahead or speed_kph < self.p.stopped_kph * 5):
+                stop_obs = 1.0
+            if d <= self.p.at_stop_m and speed_kph < self.p.stopped_kph:
+                at_stop = 1.0
+                self.served.add(k)
+        out["stop_obs"] = stop_obs
+        out["at_stop"] = at_stop
+        return out
+
+
+def signals_along(
+    traj: Trajectory, view: MapView, params: SignalParams | None = None
+) -> dict[str, np.ndarray]:
+    """The signals at every sample of a planned trajectory."""
+    d = SignalDeriver(view, params)
+    rows = [
+        d.step(float(p[0]), float(p[1]), float(v[0]), float(v[1]))
+        for p, v in zip(traj.pos_ne_m, traj.vel_ne_m_s, strict=True)
+    ]
+    return {k: np.array([r[k] for r in rows]) for k in (rows[0] if rows else {})}

@@ -1,0 +1,59 @@
+"""Signals along planned trajectories, checked with the rules they feed."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agent.planning.trajectory import parameterise
+from agent.rules import load_rules
+from agent.signals import signals_along
+from agent.stl import robustness
+from sitl.scenario import load_scenario
+from sitl.world import Scene, TruthView
+
+RULES = load_rules("config/rules.yaml").modes["normal"]
+
+
+def rho(rule_id, sig):
+    return float(robustness(RULES.spec(rule_id).formula, sig, 0.1)[0])
+
+
+@pytest.fixture(scope="module")
+def stop_view():
+    return TruthView(Scene(load_scenario("config/scenarios/stop.yaml")))
+
+
+def test_stopping_at_the_sign_satisfies_rules_4(stop_view):
+    # the route passes the sign at (15, 1) within 1 m at the waypoint (15, 0.3)
+    path = np.array([[0, 0], [15, 0.3], [30, 0]])
+    traj = parameterise(path, 1.1, 0.5, -5.0, dt_s=0.1, stops=((1, 3.5),))
+    sig = signals_along(traj, stop_view)
+    assert sig["stop_obs"].max() == 1 and sig["at_stop"].sum() == 1
+    assert rho("R4.1", sig) > 0 and rho("R4.2", sig) > 0
+    assert rho("R1", sig) > 0  # 1.1 m/s < 5 km/h
+
+
+def test_driving_past_the_sign_violates_rule_4_1(stop_view):
+    traj = parameterise(np.array([[0, 0], [15, 0.3], [30, 0]]), 1.1, 0.5, -5.0, dt_s=0.1)
+    sig = signals_along(traj, stop_view)
+    assert sig["stop_obs"].max() == 1
+    assert rho("R4.1", sig) < 0
+
+
+def test_sidewalk_crossing_and_lingering():
+    view = TruthView(Scene(load_scenario("config/scenarios/sidewalk.yaml")))
+    quick = signals_along(parameterise(np.array([[0, 0], [30, 0]]), 1.2, 0.5, -5.0), view)
+    assert quick["sidewalk"].max() == 1
+    assert rho("R3", quick) > 0  # 4 m band at 1.2 m/s: about 3.3 s on it
+    slow = signals_along(parameterise(np.array([[0, 0], [30, 0]]), 0.5, 0.5, -5.0), view)
+    assert rho("R3", slow) < 0  # 8 s on it
+
+
+def test_buffer_rule_distance():
+    view = TruthView(Scene(load_scenario("config/scenarios/buffer.yaml")))
+    through_gate = signals_along(parameterise(np.array([[0, 0], [30, 0]]), 1.0, 0.5, -5.0), view)
+    assert through_gate["dist_o_m"].min() == pytest.approx(1.5, abs=0.01)
+    assert rho("R2", through_gate) > 0  # 1 m buffer in normal mode
+    low = load_rules("config/rules.yaml").modes["low_battery"]
+    assert float(robustness(low.spec("R2").formula, through_gate, 0.1)[0]) < 0  # 2 m buffer
