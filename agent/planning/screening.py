@@ -1,0 +1,208 @@
+"""Screening: every candidate trajectory is checked against the mode's hard STL specs before
+it is flown; a violating one has only its offending segment repaired (the paper): the cost
+map is re-weighted around where the violation happened and the path is replanned between the
+waypoints around it, keeping the rest; the segment grows on each round, then a full replan on
+the re-weighted map, then a typed failure the runtime turns into a hold.
+
+Candidates are classified as the paper's figure does: `preferred` (all specs satisfied with
+margin, cost within `tolerated_cost_ratio` of the best), `tolerated` (satisfied, but dearer or
+with a small margin), `violating`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..rules import Spec
+from ..stl import Violation, robustness, violations
+from .grid_planner import GridPlanner, shortcut
+from .problem import PlanningError, Problem, path_cost
+from .trajectory import Trajectory
+
+
+class ScreeningFailed(PlanningError):
+    kind = "screening_failed"
+
+
+@dataclass(frozen=True)
+class SpecResult:
+    rule_id: str
+    robustness: float
+    violations: tuple[Violation, ...]
+
+
+@dataclass
+class Candidate:
+    path: np.ndarray
+    trajectory: Trajectory
+    cost: float
+    results: tuple[SpecResult, ...]
+    classification: str = "violating"
+    note: str = ""
+
+    @property
+    def satisfied(self) -> bool:
+        return all(r.robustness >= 0 for r in self.results)
+
+    @property
+    def margin(self) -> float:
+        return min((r.robustness for r in self.results), default=math.inf)
+
+
+@dataclass
+class ScreeningResult:
+    best: Candidate
+    candidates: list[Candidate] = field(default_factory=list)
+    rounds: int = 0
+
+
+SignalFn = Callable[[Trajectory], dict[str, np.ndarray]]
+TrajectoryFn = Callable[[np.ndarray], Trajectory]
+
+
+class Screener:
+    def __init__(
+        self,
+        specs: Sequence[Spec],
+        signals: SignalFn,
+        make_trajectory: TrajectoryFn,
+        dt_s: float,
+        margin: float = 0.05,
+        reweight: float = 4.0,
+        reweight_radius_m: float = 3.0,
+        max_rounds: int = 4,
+        tolerated_cost_ratio: float = 1.1,
+    ) -> None:
+        self.specs = [s for s in specs if s.kind in ("hard", "map")]
+        self.signals = signals
+        self.make_trajectory = make_trajectory
+        self.dt_s = dt_s
+        self.margin = margin
+        self.reweight = reweight
+        self.radius = reweight_radius_m
+        self.max_rounds = max_rounds
+        self.tolerated_cost_ratio = tolerated_cost_ratio
+
+    def evaluate(self, problem: Problem, path: np.ndarray, note: str = "") -> Candidate:
+        traj = self.make_trajectory(path)
+        sig = self.signals(traj)
+        results = []
+        for s in self.specs:
+            rho = float(robustness(s.formula, sig, self.dt_s)[0])
+            viol = tuple(violations(s.formula, sig, self.dt_s)) if rho < 0 else ()
+            results.append(SpecResult(s.rule_id, rho, viol))
+        return Candidate(path, traj, path_cost(problem, path), tuple(results), note=note)
+
+    def screen(self, problem: Problem, planner: GridPlanner | None = None) -> ScreeningResult:
+        planner = planner or GridPlanner()
+        first = self.evaluate(problem, planner.solve(problem), "initial")
+        out = ScreeningResult(first, [first])
+        cand, weighted = first, problem
+        for rnd in range(1, self.max_rounds + 2):
+            if cand.satisfied:
+                break
+            out.rounds = rnd
+            spots = self._offending_positions(cand)
+            weighted = self._reweighted(weighted, spots)
+            if rnd <= self.max_rounds:
+                path = self._repair_segment(weighted, cand.path, spots, grow=rnd, planner=planner)
+                note = f"segment repair, round {rnd}"
+            else:
+                path = planner.solve(weighted)
+                note = "full replan on the re-weighted map"
+            cand = self.evaluate(problem, path, note)
+            out.candidates.append(cand)
+        self._classify(out.candidates)
+        ok = [c for c in out.candidates if c.satisfied]
+        if not ok:
+            worst = min(cand.results, key=lambda r: r.robustness)
+            raise ScreeningFailed(
+                f"no candidate satisfies {worst.rule_id} "
+                f"(robustness {worst.robustness:.3f}) after {out.rounds} rounds"
+            )
+        out.best = min(ok, key=lambda c: (c.classification != "preferred", c.cost))
+        return out
+
+    def _offending_positions(self, cand: Candidate) -> np.ndarray:
+        traj = cand.trajectory
+        pts = []
+        for r in cand.results:
+            for v in r.violations:
+                sel = (traj.t_s >= v.t_start - 1e-9) & (traj.t_s <= v.t_end + 1e-9)
+                pts.append(traj.pos_ne_m[sel])
+        return np.concatenate(pts) if pts else np.zeros((0, 2))
+
+    def _reweighted(self, problem: Problem, spots: np.ndarray) -> Problem:
+        """Costs multiplied around where the violation happened (lethal cells stay lethal)."""
+        cost = problem.cost.copy()
+        r = problem.resolution_m
+        rows, cols = cost.shape
+        rad = int(math.ceil(self.radius / r))
+        for n, e in spots[:: max(1, len(spots) // 50)]:
+            i, j = problem.cell((float(n), float(e)))
+            i0, i1 = max(0, i - rad), min(rows, i + rad + 1)
+            j0, j1 = max(0, j - rad), min(cols, j + rad + 1)
+            ii, jj = np.mgrid[i0:i1, j0:j1]
+            near = np.hypot(ii - i, jj - j) <= rad
+            block = cost[i0:i1, j0:j1]
+            block[near] *= self.reweight  # inf stays inf
+        return Problem(
+            cost, r, problem.origin_n_m, problem.origin_e_m, problem.start_ne_m, problem.goal_ne_m
+        )
+
+    def _repair_segment(
+        self, problem: Problem, path: np.ndarray, spots: np.ndarray, grow: int, planner: GridPlanner
+    ) -> np.ndarray:
+        """Replan between the waypoints around the offending stretch; keep the rest."""
+        seg = _segments_near(path, spots)
+        a = max(0, int(seg.min()) - (grow - 1))
+        b = min(len(path) - 1, int(seg.max()) + 1 + (grow - 1))
+        sub = _cropped(problem, path[a], path[b], margin_m=self.radius * (1 + grow))
+        middle = planner.solve(sub)
+        spliced = np.concatenate([path[:a], middle, path[b + 1 :]])
+        return shortcut(problem, spliced)  # on the re-weighted map: keeps the repair
+
+    def _classify(self, cands: list[Candidate]) -> None:
+        ok = [c for c in cands if c.satisfied]
+        best = min((c.cost for c in ok), default=math.inf)
+        for c in cands:
+            if not c.satisfied:
+                c.classification = "violating"
+            elif c.margin >= self.margin and c.cost <= best * self.tolerated_cost_ratio:
+                c.classification = "preferred"
+            else:
+                c.classification = "tolerated"
+
+
+def _segments_near(path: np.ndarray, spots: np.ndarray) -> np.ndarray:
+    """Index of the path segment nearest to each spot."""
+    a, b = path[:-1], path[1:]
+    d = b - a
+    L2 = np.maximum((d**2).sum(axis=1), 1e-12)
+    t = np.clip(((spots[:, None, :] - a[None]) * d[None]).sum(axis=2) / L2[None], 0, 1)
+    proj = a[None] + t[..., None] * d[None]
+    dist = np.linalg.norm(spots[:, None, :] - proj, axis=2)
+    return np.asarray(dist.argmin(axis=1))
+
+
+def _cropped(problem: Problem, a: np.ndarray, b: np.ndarray, margin_m: float) -> Problem:
+    r = problem.resolution_m
+    lo = np.minimum(a, b) - margin_m
+    hi = np.maximum(a, b) + margin_m
+    rows, cols = problem.cost.shape
+    i0 = max(0, int(math.floor((lo[0] - problem.origin_n_m) / r)))
+    i1 = min(rows, int(math.ceil((hi[0] - problem.origin_n_m) / r)) + 1)
+    j0 = max(0, int(math.floor((lo[1] - problem.origin_e_m) / r)))
+    j1 = min(cols, int(math.ceil((hi[1] - problem.origin_e_m) / r)) + 1)
+    return Problem(
+        problem.cost[i0:i1, j0:j1],
+        r,
+        problem.origin_n_m + i0 * r,
+        problem.origin_e_m + j0 * r,
+        (float(a[0]), float(a[1])),
+        (float(b[0]), float(b[1])),
+    )
