@@ -236,6 +236,38 @@ def bench_lockstep(
     _echo_result(res, json_out)
 
 
+@bench_app.command("plan")
+def bench_plan(
+    costmap: Annotated[Path | None, typer.Option(help="npz cost map (see bench/plan.py)")] = None,
+    update: Annotated[Path | None, typer.Option(help="npz with the updated cost map")] = None,
+    repair_from: Annotated[
+        str | None, typer.Option(help="X,Y in m: the robot when the update comes")
+    ] = None,
+    budget_ms: Annotated[float, typer.Option(help="planning budget")] = 250.0,
+    planner: Annotated[str, typer.Option(help="rrtx or grid")] = "rrtx",
+    maps: Annotated[int, typer.Option(help="without --costmap: random maps to run")] = 20,
+    json_out: Annotated[bool, typer.Option("--json", help="print JSON")] = False,
+) -> None:
+    """Plan on a cost-map file (the benchmark contract), or a random-map campaign with the
+    16-connected optimum and scikit-image as references."""
+    from bench import plan
+
+    if planner not in ("rrtx", "grid"):
+        raise _fail(ValueError(f"unknown planner {planner!r}; expected rrtx or grid"))
+    if costmap is None:
+        res = plan.campaign(maps, budget_ms / 1000)
+        if not json_out:
+            res = {
+                "median": res["median"],
+                "worst": res["worst"],
+                "repairs_valid": res["repairs_valid"],
+            }
+    else:
+        rf = tuple(float(v) for v in repair_from.split(",")) if repair_from else None
+        res = plan.from_npz(costmap, planner, budget_ms / 1000, update, rf)  # type: ignore[arg-type]
+    _echo_result(res, json_out)
+
+
 @bench_app.command("flight")
 def bench_flight(
     json_out: Annotated[bool, typer.Option("--json", help="print JSON instead of a table")] = False,

@@ -1,0 +1,97 @@
+"""RRT-X: valid anytime paths, repair invariants after a cost-map update."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from agent.planning.grid_planner import GridPlanner
+from agent.planning.problem import GoalInLethal, Problem, StartInLethal, motion_cost, path_cost
+from agent.planning.rrtx import RRTX
+
+
+def problem() -> Problem:
+    rng = np.random.default_rng(0)
+    cost = cv2.GaussianBlur(1.0 + 5.0 * rng.random((120, 120)).astype(np.float32), (0, 0), 4)
+    cost[30:90, 58:62] = np.inf
+    return Problem(cost, 0.25, 0.0, 0.0, (15.0, 4.0), (15.0, 26.0))
+
+
+def check_invariants(rr: RRTX, pr: Problem) -> None:
+    rr.settle()
+    for v in range(len(rr.pos)):
+        par = rr.parent[v]
+        if par >= 0 and math.isfinite(rr.lmc[v]):
+            # every node's cost is consistent with its parent's
+            assert rr.lmc[v] == pytest.approx(rr.nbrs[v][par] + rr.lmc[par], abs=1e-6)
+        for u in rr.nbrs[v]:
+            # no edge through lethal cells
+            assert math.isfinite(motion_cost(pr, rr.pos[v], rr.pos[u]))
+
+
+def test_anytime_paths_are_valid_and_never_worse():
+    pr = problem()
+    rr = RRTX(pr, seed=1)
+    costs = []
+    for _ in range(3):
+        p = rr.solve(0.3)
+        assert math.isfinite(path_cost(pr, p))
+        costs.append(path_cost(pr, p))
+    assert costs[1] <= costs[0] + 1e-9 and costs[2] <= costs[1] + 1e-9
+    opt = path_cost(pr, GridPlanner(16).solve(pr))
+    assert costs[-1] <= opt * 1.15
+    check_invariants(rr, pr)
+
+
+def test_repair_after_a_new_obstacle_on_the_path():
+    pr = problem()
+    rr = RRTX(pr, seed=2)
+    for _ in range(3):
+        path = rr.solve(0.3)
+    mid = path[len(path) // 2]
+    i, j = pr.cell((float(mid[0]), float(mid[1])))
+    cost = pr.cost.copy()
+    window = (max(0, i - 6), i + 7, max(0, j - 6), j + 7)
+    cost[window[0] : window[1], window[2] : window[3]] = np.inf
+    pr2 = Problem(cost, pr.resolution_m, 0.0, 0.0, pr.start_ne_m, pr.goal_ne_m)
+    rr.update_costs(pr2, window)
+    check_invariants(rr, pr2)
+    repaired = rr.path()
+    assert repaired is not None and math.isfinite(path_cost(pr2, repaired))
+    # keeps improving after the repair
+    better = rr.solve(0.3)
+    assert path_cost(pr2, better) <= path_cost(pr2, repaired) + 1e-9
+
+
+def test_moving_the_robot_start():
+    pr = problem()
+    rr = RRTX(pr, seed=3)
+    rr.solve(0.3)
+    rr.move_robot((15.0, 20.0))
+    p = rr.path()
+    assert p is not None and tuple(p[0]) == (15.0, 20.0)
+
+
+def test_typed_errors():
+    pr = problem()
+    with pytest.raises(StartInLethal):
+        RRTX(Problem(pr.cost, 0.25, 0.0, 0.0, (15.0, 15.0), (15.0, 26.0)))
+    with pytest.raises(GoalInLethal):
+        RRTX(Problem(pr.cost, 0.25, 0.0, 0.0, (15.0, 4.0), (15.0, 15.0)))
+
+
+def test_repair_after_costs_rise_without_lethal_cells():
+    pr = problem()
+    rr = RRTX(pr, seed=4)
+    for _ in range(2):
+        rr.solve(0.3)
+    cost = pr.cost.copy()
+    window = (0, 120, 0, 60)
+    cost[:, :60] *= 2.0  # the whole west half gets dearer
+    pr2 = Problem(cost, pr.resolution_m, 0.0, 0.0, pr.start_ne_m, pr.goal_ne_m)
+    rr.update_costs(pr2, window)
+    check_invariants(rr, pr2)
+    assert rr.path() is not None
