@@ -72,26 +72,33 @@ def skimage_replan(problem: Problem) -> tuple[float, np.ndarray]:
 
 
 def one_map(seed: int, budget_s: float) -> dict[str, Any]:
-    cost, obs = random_map(seed)
     res = 0.25
     start, goal = (5.0, 5.0), (95.0, 95.0)
-    _clear(cost, start, res)
-    _clear(cost, goal, res)
-    pr = Problem(cost, res, 0.0, 0.0, start, goal)
-    t0 = time.perf_counter()
-    opt = path_cost(pr, GridPlanner(16).solve(pr))
-    t_grid = time.perf_counter() - t0
+    for attempt in range(20):  # maps where start and goal are connected
+        cost, _ = random_map(seed * 100 + attempt)
+        _clear(cost, start, res)
+        _clear(cost, goal, res)
+        pr = Problem(cost, res, 0.0, 0.0, start, goal)
+        try:
+            t0 = time.perf_counter()
+            opt = path_cost(pr, GridPlanner(16).solve(pr))
+            t_grid = time.perf_counter() - t0
+            break
+        except NoPath:
+            continue
+    else:
+        raise NoPath(f"no connected map for seed {seed}")
     t_sk, sk_path = skimage_replan(pr)
     rr = RRTX(pr, seed=seed)
     t0 = time.perf_counter()
     first = None
-    while first is None and time.perf_counter() - t0 < 30.0:
+    while first is None and time.perf_counter() - t0 < 10.0:
         try:
             first = rr.solve(budget_s)
         except NoPath:
             continue
     if first is None:
-        raise NoPath(f"map {seed}: no RRT-X path within 30 s")
+        raise NoPath(f"map {seed}: no RRT-X path within 10 s")
     t_first = time.perf_counter() - t0
     ratio = path_cost(pr, first) / opt
     while time.perf_counter() - t0 < 3.0:  # anytime: the cost after 3 s
@@ -108,7 +115,10 @@ def one_map(seed: int, budget_s: float) -> dict[str, Any]:
     pr2 = Problem(c2, res, 0.0, 0.0, start, goal)
     t_rep = rr.update_costs(pr2, w)
     rep = rr.path()
-    opt2 = path_cost(pr2, GridPlanner(16).solve(pr2))
+    try:
+        opt2 = path_cost(pr2, GridPlanner(16).solve(pr2))
+    except NoPath:  # the new obstacle cut the map in two: nothing to repair to
+        opt2 = math.inf
     t_sk2, _ = skimage_replan(pr2)
     return {
         "seed": seed,
@@ -122,19 +132,24 @@ def one_map(seed: int, budget_s: float) -> dict[str, Any]:
         "rrtx_cost_ratio_3s": ratio_3s,
         "repair_ms": t_rep * 1000,
         "repair_valid": rep is not None and math.isfinite(path_cost(pr2, rep)),
-        "repair_cost_ratio": (path_cost(pr2, rep) / opt2) if rep is not None else math.inf,
+        "repair_cost_ratio": (path_cost(pr2, rep) / opt2)
+        if rep is not None and math.isfinite(opt2)
+        else math.inf,
         "skimage_replan_ms": t_sk2 * 1000,
     }
 
 
 def campaign(maps: int = 20, budget_s: float = 0.25) -> dict[str, Any]:
-    rows = [one_map(s, budget_s) for s in range(maps)]
+    rows, failed = [], []
+    for s in range(maps):
+        try:
+            rows.append(one_map(s, budget_s))
+        except NoPath as e:
+            failed.append(str(e))
 
-    def med(k: str) -> float:
-        return float(statistics.median(r[k] for r in rows))
-
-    def worst(k: str) -> float:
-        return float(max(r[k] for r in rows))
+    def stat(k: str, fn: Any) -> float:
+        vals = [r[k] for r in rows if math.isfinite(r[k])]
+        return float(fn(vals)) if vals else math.nan
 
     keys = (
         "rrtx_first_ms",
@@ -151,8 +166,9 @@ def campaign(maps: int = 20, budget_s: float = 0.25) -> dict[str, Any]:
         "maps": maps,
         "budget_ms": budget_s * 1000,
         "rows": rows,
-        "median": {k: med(k) for k in keys},
-        "worst": {k: worst(k) for k in keys},
+        "failed": failed,
+        "median": {k: stat(k, statistics.median) for k in keys},
+        "worst": {k: stat(k, max) for k in keys},
         "repairs_valid": sum(r["repair_valid"] for r in rows),
     }
 

@@ -131,3 +131,41 @@ def _accel_limited(s: np.ndarray, vmax: np.ndarray, a: float) -> np.ndarray:
     for i in range(len(s) - 2, -1, -1):
         v[i] = min(v[i], np.sqrt(v[i + 1] ** 2 + 2 * a * ds[i]))
     return v
+
+
+def stops_at_signs(
+    path_ne_m: np.ndarray,
+    signs_ne_m: list[tuple[float, float]],
+    pause_s: float,
+    approach_m: float = 3.0,
+) -> tuple[np.ndarray, tuple[tuple[int, float], ...]]:
+    """Insert, for each stop sign the path passes within `approach_m` of, a waypoint at the
+    path's closest point to it, with a full stop of `pause_s` there (rules 4.1 and 4.2)."""
+    path = [np.asarray(p, float) for p in np.asarray(path_ne_m, float)]
+    inserts: list[tuple[int, float, np.ndarray]] = []
+    for s in signs_ne_m:
+        sv = np.asarray(s, float)
+        best: tuple[float, int, float, np.ndarray] | None = None
+        for k in range(len(path) - 1):
+            a, b = path[k], path[k + 1]
+            d = b - a
+            t = float(np.clip((sv - a) @ d / max(float(d @ d), 1e-12), 0, 1))
+            q = a + t * d
+            dist = float(np.linalg.norm(sv - q))
+            if best is None or dist < best[0]:
+                best = (dist, k, t, q)
+        if best is not None and best[0] <= approach_m:
+            inserts.append((best[1], best[2], best[3]))
+    out: list[np.ndarray] = []
+    stops: list[tuple[int, float]] = []
+    for k, p in enumerate(path):
+        out.append(p)
+        for _, t, q in sorted((x for x in inserts if x[0] == k), key=lambda x: x[1]):
+            if 0 < t < 1:
+                out.append(q)
+                stops.append((len(out) - 1, pause_s))
+            elif t == 0:
+                stops.append((len(out) - 1, pause_s))
+            else:  # path[k + 1], appended next
+                stops.append((len(out), pause_s))
+    return np.array(out), tuple(stops)

@@ -57,3 +57,15 @@ def test_buffer_rule_distance():
     assert rho("R2", through_gate) > 0  # 1 m buffer in normal mode
     low = load_rules("config/rules.yaml").modes["low_battery"]
     assert float(robustness(low.spec("R2").formula, through_gate, 0.1)[0]) < 0  # 2 m buffer
+
+
+def test_stops_inserted_at_signs_satisfy_rules_4(stop_view):
+    from agent.planning.trajectory import stops_at_signs
+
+    path, stops = stops_at_signs(
+        np.array([[0.0, 0.0], [30.0, 0.0]]), stop_view.stop_signs, pause_s=3.5
+    )
+    assert len(path) == 3 and np.allclose(path[1], [15.0, 0.0]) and stops == ((1, 3.5),)
+    traj = parameterise(path, 1.1, 0.5, -5.0, dt_s=0.1, stops=stops)
+    sig = signals_along(traj, stop_view)
+    assert rho("R4.1", sig) > 0 and rho("R4.2", sig) > 0
