@@ -20,11 +20,25 @@ _LEVELS = {
 }
 
 
+class _Stderr:
+    """Whatever sys.stderr is when a line is written (test runners and daemons swap it; a
+    stream captured at configuration time may be closed by then)."""
+
+    def write(self, text: str) -> int:
+        return sys.stderr.write(text)
+
+    def flush(self) -> None:
+        sys.stderr.flush()
+
+    def isatty(self) -> bool:
+        return sys.stderr.isatty()
+
+
 def configure_logging(
     level: str = "info", json_output: bool | None = None, stream: TextIO | None = None
 ) -> None:
     """JSON lines unless `stream` (stderr by default) is a terminal, or as forced."""
-    out = stream or sys.stderr
+    out: Any = stream or _Stderr()
     if json_output is None:
         json_output = not out.isatty()
     processors: list[Any] = [

@@ -90,6 +90,14 @@ class FrameSource:
         return cap
 
     def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self._read_until_failure()
+            except Exception as e:  # the reader thread must not die silently
+                self._error, self._connected = f"reader failed: {e!r}", False
+                self._stop.wait(self.backoff_s)
+
+    def _read_until_failure(self) -> None:
         backoff = self.backoff_s
         while not self._stop.is_set():
             cap = self._open()

@@ -16,6 +16,7 @@ import time
 from collections import defaultdict
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .grid_planner import shortcut
 from .problem import NoPath, Problem, motion_cost
@@ -49,6 +50,8 @@ class RRTX:
         self.hash: dict[tuple[int, int], list[int]] = defaultdict(list)
         self.edge_cells: dict[tuple[int, int], set[tuple[int, int]]] = defaultdict(set)
         self.queue: list[tuple[float, float, int]] = []
+        self._kd: cKDTree | None = None
+        self._kd_n = 0
         self.in_queue: set[int] = set()
         self.goal = self._add_node(problem.goal_ne_m)
         self.g[self.goal] = self.lmc[self.goal] = 0.0
@@ -85,12 +88,18 @@ class RRTX:
         return out
 
     def nearest(self, p: tuple[float, float]) -> int:
-        radius = self.r
-        while True:
-            cand = self.near(p, radius)
-            if cand:
-                return min(cand, key=lambda v: math.dist(self.pos[v], p))
-            radius *= 2
+        """Nearest node: a k-d tree over the nodes so far, rebuilt as the graph doubles,
+        plus a scan of the nodes added since (a far sample would otherwise scan the hash)."""
+        n = len(self.pos)
+        if self._kd is None or n > 2 * self._kd_n + 64:
+            self._kd = cKDTree(np.asarray(self.pos))
+            self._kd_n = n
+        d, best = self._kd.query(p)
+        for v in range(self._kd_n, n):
+            dv = math.dist(self.pos[v], p)
+            if dv < d:
+                d, best = dv, v
+        return int(best)
 
     # -- edges -----------------------------------------------------------------------------
     def _cells_of(self, a: tuple[float, float], b: tuple[float, float]) -> set[tuple[int, int]]:
