@@ -1,12 +1,16 @@
-"""`python -m sitl vehicle ...`: the simulated PX4 vehicle on UDP, like PX4 SITL."""
+"""`python -m sitl vehicle|run|camera`: the simulated PX4 vehicle (UDP, as PX4 SITL), its camera."""
 
 from __future__ import annotations
 
 import argparse
 import asyncio
 import contextlib
+from collections.abc import Callable
+
+from agent.mapping.camera_model import Pose
 
 from .battery import BatteryParams
+from .mjpeg import MjpegServer
 from .px4 import Fault, SimParams
 from .udp import DEFAULT_LISTEN, DEFAULT_SEND_TO, UdpVehicle
 
@@ -44,18 +48,22 @@ def _scenario_params(scenario: str | None, base: SimParams) -> SimParams:
 
 
 def _camera(
-    scenario: str, config: str, port: int, fps: float, pose: object, clock: object
-) -> object:
+    scenario: str,
+    config: str,
+    port: int,
+    fps: float,
+    pose: Callable[[], Pose | None],
+    clock: Callable[[], float] | None,
+) -> MjpegServer:
     from agent.config import load_config
 
     from .camera_stream import SimCamera
-    from .mjpeg import MjpegServer
     from .scenario import load_scenario, scenario_path
     from .world import Scene
 
     cfg = load_config(config)
     scene = Scene(load_scenario(scenario_path(scenario)))
-    cam = SimCamera(scene, cfg.camera, pose, clock)  # type: ignore[arg-type]
+    cam = SimCamera(scene, cfg.camera, pose, clock)
     server = MjpegServer(cam.next_frame, port=port, fps=fps).start()
     print(f"simulated camera ({scene.scenario.name}): {server.url}", flush=True)
     return server
@@ -145,13 +153,11 @@ def _run_camera(args: argparse.Namespace) -> None:
     with contextlib.suppress(KeyboardInterrupt):
         while True:
             time.sleep(1)
-    server.stop()  # type: ignore[attr-defined]
+    server.stop()
     pose.close()
 
 
 def _run_all(args: argparse.Namespace) -> None:
-    from agent.mapping.camera_model import Pose
-
     params = _scenario_params(args.scenario, SimParams())
     vehicle = UdpVehicle(params, args.listen, args.send_to)
 
@@ -173,7 +179,7 @@ def _run_all(args: argparse.Namespace) -> None:
     )
     with contextlib.suppress(KeyboardInterrupt):
         asyncio.run(vehicle.run())
-    server.stop()  # type: ignore[attr-defined]
+    server.stop()
 
 
 if __name__ == "__main__":

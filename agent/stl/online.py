@@ -111,7 +111,6 @@ class OnlineMonitor:
         # bound directly: no delegation cost on the hot path
         self.update = self._impl.update  # type: ignore[method-assign,assignment]
         self._final: float | None = None
-        self._last = Verdict(-INF, INF, "undecided")
 
     def update(self, sample: Mapping[str, float]) -> Verdict:  # replaced per instance
         """Feed one sample (signal name -> value); the bounds on the final robustness."""
