@@ -82,6 +82,15 @@ def main(argv: list[str] | None = None) -> None:
     cam.add_argument("--config", default="config/agent.yaml", help="the agent's camera settings")
     cam.add_argument("--port", type=int, default=8554)
     cam.add_argument("--fps", type=float, default=10.0)
+    ls = sub.add_parser("lockstep", help="fly a scenario in lockstep and print a summary")
+    ls.add_argument("--scenario", default="paper")
+    ls.add_argument("--config", default="config/agent.yaml")
+    ls.add_argument("--seed", type=int, default=None)
+    ls.add_argument(
+        "--prior-map",
+        action="store_true",
+        help="plan and screen the route on the scene's true map first",
+    )
     run = sub.add_parser("run", help="simulated vehicle and camera for `safenav run`")
     run.add_argument("--scenario", default="paper")
     run.add_argument("--config", default="config/agent.yaml")
@@ -122,6 +131,9 @@ def main(argv: list[str] | None = None) -> None:
     if args.cmd == "run":
         _run_all(args)
         return
+    if args.cmd == "lockstep":
+        _run_lockstep(args)
+        return
     faults = []
     for f in args.fault:
         kind, start, dur, *mag = f.split(":")
@@ -141,6 +153,39 @@ def main(argv: list[str] | None = None) -> None:
     )
     with contextlib.suppress(KeyboardInterrupt):
         asyncio.run(UdpVehicle(params, args.listen, args.send_to).run())
+
+
+def _run_lockstep(args: argparse.Namespace) -> None:
+    import json
+    import math
+
+    from agent.config import load_config
+    from agent.logs import configure_logging
+    from agent.rules import load_rules
+
+    from .lockstep_flight import fly_scenario
+    from .scenario import load_scenario, scenario_path
+
+    configure_logging("warning")
+    cfg = load_config(args.config)
+    rules = load_rules(cfg.rules_file)
+    sc = load_scenario(scenario_path(args.scenario))
+    r = fly_scenario(sc, cfg, rules, seed=args.seed, prior_map=args.prior_map)
+    summary = {
+        "scenario": sc.name,
+        "route": "planned and screened on the true map" if args.prior_map else "straight line",
+        "goal_reached": r.reached_goal,
+        "simulated_s": round(r.sim_s, 2),
+        "wall_s": round(r.wall_s, 2),
+        "speedup": round(r.speedup, 1),
+        "frames": r.frames,
+        "min_true_dist_o_m": round(min(r.true_dist_o_m), 3) if r.true_dist_o_m else None,
+        "rules_normal_mode": {k: (v if math.isfinite(v) else str(v)) for k, v in r.rules.items()},
+        "candidates": [[c.note, c.classification] for c in r.screening.candidates]
+        if r.screening
+        else [],
+    }
+    print(json.dumps(summary, indent=2))
 
 
 def _run_camera(args: argparse.Namespace) -> None:

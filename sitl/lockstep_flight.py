@@ -11,6 +11,7 @@ to goal; this module is what `safenav sim --lockstep` will build on.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -25,10 +26,16 @@ from agent.mapping.costmap import CostMap, CostParams, build_costmap, update_cos
 from agent.mapping.grid import GridSpec
 from agent.mapping.projection import project_frame
 from agent.mapping.semantic import SemanticGrid
+from agent.mapping.view import BeliefView
 from agent.perception.color import ColorSegmenter
 from agent.pilot import Pilot, PilotConfig
-from agent.planning.trajectory import parameterise
+from agent.planning.grid_planner import GridPlanner
+from agent.planning.problem import Problem
+from agent.planning.screening import Screener, ScreeningResult
+from agent.planning.trajectory import Trajectory, parameterise, stops_at_signs
 from agent.rules import RuleSet
+from agent.signals import SignalDeriver, signals_along
+from agent.stl import robustness
 
 from .battery import BatteryParams
 from .camera_stream import SimCamera
@@ -37,7 +44,7 @@ from .inproc import InProcessVehicle
 from .lockstep import run_lockstep
 from .px4 import Fault, SimParams
 from .scenario import Scenario
-from .world import Scene
+from .world import Scene, TruthView
 
 LABELS = ("grass", "sidewalk", "tree", "water", "stop_sign")
 
@@ -54,6 +61,8 @@ class LockstepResult:
     costmap: CostMap | None = None
     reached_goal: bool = False
     compute_charged_s: float = 0.0
+    rules: dict[str, float] = field(default_factory=dict)  # robustness on the flown trace
+    screening: ScreeningResult | None = None
 
     @property
     def speedup(self) -> float:
@@ -82,8 +91,79 @@ def vehicle_params(sc: Scenario, seed: int) -> SimParams:
     )
 
 
+def prior_map_route(
+    scene: Scene, cfg: AgentConfig, rules: RuleSet, mode_name: str = "normal"
+) -> tuple[np.ndarray, tuple[tuple[int, float], ...], ScreeningResult]:
+    """Plan and screen the route on the scene's true map, as with a map known in advance:
+    the 16-connected grid planner, stops at the stop signs, the mode's hard specs."""
+    mode = rules.modes[mode_name]
+    grid = GridSpec.square(
+        cfg.map.size_m, cfg.map.resolution_m, cfg.map.origin_north_m, cfg.map.origin_east_m
+    )
+    ii, jj = np.mgrid[0 : grid.rows, 0 : grid.cols]
+    north = grid.origin_n_m + (ii + 0.5) * grid.resolution_m
+    east = grid.origin_e_m + (jj + 0.5) * grid.resolution_m
+    si = np.floor((north - scene.spec.origin_n_m) / scene.spec.resolution_m).astype(int)
+    sj = np.floor((east - scene.spec.origin_e_m) / scene.spec.resolution_m).astype(int)
+    inside = (si >= 0) & (si < scene.spec.rows) & (sj >= 0) & (sj < scene.spec.cols)
+    labels = np.zeros(grid.shape, int)
+    labels[inside] = scene.labels[si[inside], sj[inside]]
+    sg = SemanticGrid(grid, LABELS)
+    sg.set_truth(labels)
+    # plan with a margin beyond the rule's clearance: obstacle cells are resolution-sized
+    # and the vehicle tracks its path to a few centimetres
+    params = CostParams.from_mode(mode, LABELS, rules.obstacle_labels, cfg.map.unknown_cost_per_m)
+    margin_m = 0.75 * grid.resolution_m + 0.25
+    params = dataclasses.replace(params, clearance_m=params.clearance_m + margin_m)
+    cm = build_costmap(grid, sg.probs, sg.known, params)
+    cost = cm.cost.copy()
+    cost[~inside] = np.inf  # never leave the world
+    view = BeliefView(cm, sg)
+    sc = scene.scenario
+    problem = Problem(
+        cost, grid.resolution_m, grid.origin_n_m, grid.origin_e_m, sc.start_ne_m, sc.goal_ne_m
+    )
+    speed = ShieldLimits(mode.speed_limit_kph).max_horizontal_m_s * 0.8
+    pause = max((s.pause_s for s in sc.stop_signs), default=3.0) + 0.5
+
+    def make(path: np.ndarray) -> Trajectory:
+        p, stops = stops_at_signs(path, list(view.stop_signs), pause)
+        return parameterise(p, speed, 0.5, -sc.altitude_m, stops=stops)
+
+    result = Screener(
+        mode.specs, lambda tr: signals_along(tr, view), make, cfg.rates.monitor_dt_s
+    ).screen(problem, GridPlanner(16))
+    path, stops = stops_at_signs(result.best.path, list(view.stop_signs), pause)
+    return path, stops, result
+
+
+def executed_robustness(
+    out: LockstepResult, scene: Scene, rules: RuleSet, dt_s: float, mode_name: str = "normal"
+) -> dict[str, float]:
+    """Robustness of the mode's specs on the flown trace, from the ground truth."""
+    pos = np.asarray(out.true_ne_m, float)
+    if len(pos) < 3:
+        return {}
+    vel = np.gradient(pos, dt_s, axis=0)
+    deriver = SignalDeriver(TruthView(scene))
+    rows = [
+        deriver.step(float(p[0]), float(p[1]), float(v[0]), float(v[1]))
+        for p, v in zip(pos, vel, strict=True)
+    ]
+    sig = {k: np.array([r[k] for r in rows]) for k in rows[0]}
+    mode = rules.modes[mode_name]
+    return {
+        s.rule_id: float(robustness(s.formula, sig, dt_s)[0]) for s in (*mode.specs, *mode.soft)
+    }
+
+
 async def _fly(
-    scene: Scene, cfg: AgentConfig, rules: RuleSet, seed: int, out: LockstepResult
+    scene: Scene,
+    cfg: AgentConfig,
+    rules: RuleSet,
+    seed: int,
+    out: LockstepResult,
+    route: tuple[np.ndarray, tuple[tuple[int, float], ...]] | None = None,
 ) -> None:
     sc = scene.scenario
     veh = InProcessVehicle(vehicle_params(sc, seed))
@@ -141,9 +221,9 @@ async def _fly(
     try:
         async with pilot:
             await pilot.start(sc.altitude_m)
-            path = np.array([sc.start_ne_m, sc.goal_ne_m], float)
+            path, stops = route or (np.array([sc.start_ne_m, sc.goal_ne_m], float), ())
             speed = shield.limits.max_horizontal_m_s * 0.8
-            await pilot.fly(parameterise(path, speed, 0.5, -sc.altitude_m))
+            await pilot.fly(parameterise(path, speed, 0.5, -sc.altitude_m, stops=stops))
             end = pilot.estimate().pos_ned_m
             out.reached_goal = math.dist(end[:2], sc.goal_ne_m) < 1.0
             await pilot.land()
@@ -163,13 +243,22 @@ def fly_scenario(
     rules: RuleSet,
     seed: int | None = None,
     charge_compute: bool = False,
+    prior_map: bool = False,
 ) -> LockstepResult:
+    """Fly the scenario in lockstep. With `prior_map`, the route is planned and screened on
+    the scene's true map first; otherwise it is the straight line start -> goal."""
     seed = sc.seed if seed is None else seed
     scene = Scene(sc, seed=seed)
     out = LockstepResult()
+    route = None
+    if prior_map:
+        path, stops, res = prior_map_route(scene, cfg, rules)
+        route = (path, stops)
+        out.screening = res
     wall0 = time.perf_counter()
     _, out.sim_s, _, out.compute_charged_s = run_lockstep(
-        _fly(scene, cfg, rules, seed, out), charge_compute
+        _fly(scene, cfg, rules, seed, out, route), charge_compute
     )
     out.wall_s = time.perf_counter() - wall0
+    out.rules = executed_robustness(out, scene, rules, cfg.rates.monitor_dt_s)
     return out

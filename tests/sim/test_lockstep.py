@@ -64,3 +64,14 @@ def test_charged_compute_moves_simulated_time(setup):
     cfg, rules, sc = setup
     r = fly_scenario(sc, cfg, rules, charge_compute=True)
     assert r.reached_goal and r.compute_charged_s > 0.1
+
+
+def test_paper_scenario_with_a_screened_route_keeps_the_hard_rules(setup):
+    """Route planned and screened on the true map, flown in lockstep: every hard rule of the
+    normal mode holds on the executed trace (judged from the ground truth)."""
+    cfg, rules, sc = setup
+    r = fly_scenario(sc, cfg, rules, prior_map=True)
+    assert r.reached_goal
+    assert r.screening is not None and r.screening.best.satisfied
+    for rule in ("R1", "R2", "R3", "R4.1", "R4.2"):
+        assert r.rules[rule] >= 0, (rule, r.rules)
