@@ -10,9 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import socket
 import subprocess
-import sys
 import threading
 import time
 from typing import Any
@@ -26,12 +24,7 @@ from agent.link import StateSample
 from agent.pilot import Pilot, PilotConfig
 from agent.process import tune_for_control
 from agent.vehicle import MavsdkVehicle, route_mavsdk_logs
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+from sitl.processes import free_udp_port, spawn_vehicle
 
 
 def estimator_cost(n: int = 20_000) -> dict[str, float]:
@@ -64,21 +57,8 @@ def _burn_thread(stop: threading.Event) -> None:
 
 
 async def _flight(hover_s: float, load: bool) -> dict[str, Any]:
-    p_in, p_out = _free_port(), _free_port()
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "sitl",
-            "vehicle",
-            "--listen",
-            f"127.0.0.1:{p_in}",
-            "--send-to",
-            f"127.0.0.1:{p_out}",
-        ],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+    p_in, p_out = free_udp_port(), free_udp_port()
+    proc = spawn_vehicle(p_in, p_out, quiet=True)
     try:
         veh = MavsdkVehicle(f"udpin://0.0.0.0:{p_out}", connect_timeout_s=15)
         t0 = time.perf_counter()

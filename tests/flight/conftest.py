@@ -4,7 +4,6 @@ on free ports, and a MAVSDK vehicle connected to it."""
 from __future__ import annotations
 
 import asyncio
-import socket
 import threading
 import time
 from collections.abc import AsyncIterator, Iterator
@@ -16,14 +15,9 @@ from agent.clock import LoopClock
 from agent.control import Shield, ShieldLimits
 from agent.pilot import Pilot, PilotConfig
 from agent.vehicle import MavsdkVehicle
+from sitl.processes import free_udp_port
 from sitl.px4 import SimParams
 from sitl.udp import UdpVehicle
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @dataclass

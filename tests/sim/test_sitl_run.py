@@ -1,43 +1,37 @@
-"""`python -m sitl run --scenario paper`: a vehicle MAVSDK flies and a camera OpenCV reads."""
+"""`python -m sitl run --scenario paper`: a vehicle MAVSDK flies and a camera OpenCV reads;
+`python -m sitl camera` beside any PX4."""
 
 from __future__ import annotations
-
-import subprocess
-import sys
-import time
 
 import cv2
 
 from agent.perception.camera import FrameSource
+from sitl.processes import spawn_sitl, spawn_vehicle
 
-from ..flight.conftest import free_udp_port
+from ..helpers import free_udp_port, vehicle_check
+
+
+def _url(proc) -> str:
+    line = proc.stdout.readline()
+    assert "simulated camera (paper)" in line, line
+    return line.split(": ", 1)[1].strip()
 
 
 def test_sitl_run_serves_vehicle_and_camera():
-    p_in, p_out = free_udp_port(), free_udp_port()
-    cam_port = free_udp_port()  # any free number; the HTTP server binds TCP
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "sitl",
-            "run",
-            "--scenario",
-            "paper",
-            "--listen",
-            f"127.0.0.1:{p_in}",
-            "--send-to",
-            f"127.0.0.1:{p_out}",
-            "--camera-port",
-            str(cam_port),
-        ],
-        stdout=subprocess.PIPE,
-        text=True,
+    p_in, p_out, cam_port = free_udp_port(), free_udp_port(), free_udp_port()
+    proc = spawn_sitl(
+        "run",
+        "--scenario",
+        "paper",
+        "--listen",
+        f"127.0.0.1:{p_in}",
+        "--send-to",
+        f"127.0.0.1:{p_out}",
+        "--camera-port",
+        str(cam_port),
     )
     try:
-        first = proc.stdout.readline()
-        assert "simulated camera (paper)" in first, first
-        url = first.split(": ", 1)[1].strip()
+        url = _url(proc)
         with FrameSource(url) as src:
             f = src.wait_newer(-1, 15.0)
             assert f is not None and f.image_bgr.shape == (352, 352, 3)
@@ -45,68 +39,28 @@ def test_sitl_run_serves_vehicle_and_camera():
         ok, img = cap.read()
         cap.release()
         assert ok and img.shape == (352, 352, 3)
-        out = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "agent.cli",
-                "vehicle",
-                "check",
-                "--url",
-                f"udpin://0.0.0.0:{p_out}",
-                "--timeout-s",
-                "20",
-            ],
-            capture_output=True,
-            text=True,
-            timeout=60,
-        )
+        out = vehicle_check(p_out)
         assert out.returncode == 0, out.stderr
         assert "remaining_percent=40.0" in out.stdout  # the scenario's battery
     finally:
         proc.terminate()
         proc.wait(timeout=10)
-        time.sleep(0.1)
 
 
 def test_sitl_camera_renders_from_a_mavlink_pose():
-    """`python -m sitl camera --mavlink ...` beside any PX4 (here the simulated one)."""
-    p_in, p_pose = free_udp_port(), free_udp_port()
-    cam_port = free_udp_port()
-    veh = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "sitl",
-            "vehicle",
-            "--listen",
-            f"127.0.0.1:{p_in}",
-            "--send-to",
-            f"127.0.0.1:{p_pose}",
-        ],
-        stdout=subprocess.DEVNULL,
-    )
-    cam = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "sitl",
-            "camera",
-            "--scenario",
-            "paper",
-            "--mavlink",
-            f"udpin://0.0.0.0:{p_pose}",
-            "--port",
-            str(cam_port),
-        ],
-        stdout=subprocess.PIPE,
-        text=True,
+    p_in, p_pose, cam_port = free_udp_port(), free_udp_port(), free_udp_port()
+    veh = spawn_vehicle(p_in, p_pose, quiet=True)
+    cam = spawn_sitl(
+        "camera",
+        "--scenario",
+        "paper",
+        "--mavlink",
+        f"udpin://0.0.0.0:{p_pose}",
+        "--port",
+        str(cam_port),
     )
     try:
-        line = cam.stdout.readline()
-        assert "simulated camera (paper)" in line
-        url = line.split(": ", 1)[1].strip()
-        with FrameSource(url) as src:
+        with FrameSource(_url(cam)) as src:
             f = src.wait_newer(-1, 15.0)  # frames start once the first pose arrived
             assert f is not None and f.image_bgr.shape == (352, 352, 3)
     finally:
