@@ -1,7 +1,5 @@
-"""Bounded channels between tasks: a latest-value slot and a fan-out broadcast.
-
-Neither ever grows without bound: a slow consumer sees the newest values, not a backlog.
-"""
+"""A bounded fan-out channel between tasks: a slow consumer sees the newest values, not
+a backlog that grows without bound."""
 
 from __future__ import annotations
 
@@ -11,33 +9,6 @@ from collections.abc import AsyncIterator
 from typing import Generic, TypeVar
 
 T = TypeVar("T")
-
-
-class Latest(Generic[T]):
-    """Holds the newest value; `wait_newer` waits for a value newer than one already seen."""
-
-    def __init__(self) -> None:
-        self._value: T | None = None
-        self._version = 0
-        self._changed = asyncio.Event()
-
-    def put(self, value: T) -> None:
-        self._value = value
-        self._version += 1
-        self._changed.set()
-
-    def get(self) -> T | None:
-        return self._value
-
-    @property
-    def version(self) -> int:
-        return self._version
-
-    async def wait_newer(self, version: int) -> tuple[int, T]:
-        while self._version <= version or self._value is None:
-            self._changed.clear()
-            await self._changed.wait()
-        return self._version, self._value
 
 
 class Broadcast(Generic[T]):

@@ -25,20 +25,3 @@ class LoopClock:
 
     async def sleep(self, seconds: float) -> None:
         await asyncio.sleep(seconds)
-
-
-class ManualClock:
-    """A clock that moves only when told to: for pure unit tests of timed logic."""
-
-    def __init__(self, t_s: float = 0.0) -> None:
-        self.t_s = t_s
-
-    def now(self) -> float:
-        return self.t_s
-
-    def advance(self, dt_s: float) -> None:
-        self.t_s += dt_s
-
-    async def sleep(self, seconds: float) -> None:
-        self.t_s += seconds
-        await asyncio.sleep(0)

@@ -171,8 +171,3 @@ def load_config(path: str | Path | None) -> AgentConfig:
         if not p.is_absolute():
             setattr(cfg, name, (base / p).resolve())
     return cfg
-
-
-def env_overrides() -> dict[str, str]:
-    """The SAFENAV_* variables in effect (for logging at start-up)."""
-    return {k: v for k, v in os.environ.items() if k.startswith(ENV_PREFIX)}

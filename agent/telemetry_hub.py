@@ -31,7 +31,3 @@ class TelemetryHub:
 
     def status_texts(self) -> AsyncIterator[StatusText]:
         return self._texts.subscribe()
-
-    @property
-    def last_status(self) -> StatusSample | None:
-        return self._status.last

@@ -15,8 +15,6 @@ from agent.perception.palette import DEFAULT_PALETTE
 
 from .scenario import LABELS, Patch, Scenario
 
-OBSTACLES = ("tree", "water")
-
 
 @dataclass(frozen=True)
 class TreeDisc:
@@ -157,9 +155,6 @@ class Scene:
         return min(
             (math.hypot(north_m - n, east_m - e) for n, e in self.stop_signs), default=math.inf
         )
-
-    def obstacle_cells(self) -> np.ndarray:
-        return np.isin(self.labels, [LABELS.index(o) for o in OBSTACLES])
 
 
 class TruthView:

@@ -11,5 +11,4 @@ from __future__ import annotations
 import math
 
 LETHAL = math.inf
-DEFAULT_UNKNOWN_COST_PER_M = 2.0
 OBSTACLE_PROBABILITY = 0.5  # an obstacle label above this makes a cell an obstacle

@@ -79,18 +79,6 @@ class Window:
             min(shape[1], self.j1 + cells),
         )
 
-    def union(self, other: Window) -> Window:
-        if self.empty:
-            return other
-        if other.empty:
-            return self
-        return Window(
-            min(self.i0, other.i0),
-            max(self.i1, other.i1),
-            min(self.j0, other.j0),
-            max(self.j1, other.j1),
-        )
-
     @staticmethod
     def none() -> Window:
         return Window(0, 0, 0, 0)

@@ -122,7 +122,6 @@ class Until:
 
 
 Formula = Const | Pred | Not | And | Or | Implies | Always | Eventually | Until
-Temporal = (Always, Eventually, Until)
 
 
 def _wrap(f: Formula) -> str:
