@@ -77,6 +77,9 @@ class Pilot:
         self.last_control_t = -math.inf
         self._took: PX4TookControl | None = None
         self.landing = False
+        self.traj: Trajectory | None = None
+        self.traj_t0 = 0.0
+        self._interrupted = False
         self._tasks: list[asyncio.Task[Any]] = []
 
     # -- lifecycle -------------------------------------------------------------------------
@@ -182,22 +185,28 @@ class Pilot:
                 raise PilotError("PX4 accepted offboard but does not report it")
             await self.hover(0.05)
 
-    async def fly(self, traj: Trajectory) -> None:
-        """Track `traj` from now until it ends and the vehicle is at its end."""
+    async def fly(self, traj: Trajectory, interrupt: asyncio.Event | None = None) -> bool:
+        """Track `traj` from now until it ends and the vehicle is at its end (True), or until
+        `interrupt` is set (False: the last setpoint sent is an altitude-holding stop)."""
         if not self.commanding:
             raise PilotError("not in offboard: call start() first")
         t0 = self.clock.now()
+        self.traj, self.traj_t0 = traj, t0
         done = asyncio.Event()
+        self._interrupted = False
         try:
             async with asyncio.TaskGroup() as tg:
-                tg.create_task(self._control(traj, t0, done), name="pilot-control")
+                tg.create_task(self._control(traj, t0, done, interrupt), name="pilot-control")
                 tg.create_task(self._guard(done), name="pilot-guard")
         except* VehicleError as eg:
             err = eg.exceptions[0]
             await self.safe_hold(str(err))
             raise err from None
+        return not self._interrupted
 
-    async def _control(self, traj: Trajectory, t0: float, done: asyncio.Event) -> None:
+    async def _control(
+        self, traj: Trajectory, t0: float, done: asyncio.Event, interrupt: asyncio.Event | None
+    ) -> None:
         period = 1.0 / self.cfg.rate_hz
         next_t = self.clock.now()
         settle_deadline = t0 + traj.duration_s + self.cfg.settle_timeout_s
@@ -206,6 +215,11 @@ class Pilot:
                 raise self._took
             now = self.clock.now()
             est = self.estimate()
+            if interrupt is not None and interrupt.is_set():
+                await self._send(hold_altitude(self.hold_down_m, est, self.cfg.gains, self.yaw_deg))
+                self._interrupted = True
+                done.set()
+                return
             t_rel = now - t0
             await self._send(track(traj, t_rel, est, self.cfg.gains, self.yaw_deg))
             if t_rel >= traj.duration_s:

@@ -22,6 +22,7 @@ import numpy as np
 from .planning.trajectory import Trajectory
 
 KPH_PER_M_S = 3.6
+MAX_DIST_O_M = 1e4  # the rules file's range for dist_o_m: "no obstacle seen" reads as this
 
 
 class MapView(Protocol):
@@ -42,23 +43,31 @@ class SignalParams:
 
 
 class SignalDeriver:
-    """Stateful over one run (which stop signs were served): call `step` in time order."""
+    """Stateful over one run (which stop signs were served, by position, so the view may be
+    replaced as the map grows): call `step` in time order."""
 
     def __init__(self, view: MapView, params: SignalParams | None = None) -> None:
         self.view = view
         self.p = params or SignalParams()
-        self.served: set[int] = set()
+        self.served: list[tuple[float, float]] = []
+
+    def _is_served(self, sn: float, se: float) -> bool:
+        r = 1.5 * self.p.at_stop_m
+        return any(math.hypot(sn - a, se - b) <= r for a, b in self.served)
 
     def step(
         self, north_m: float, east_m: float, north_m_s: float, east_m_s: float
     ) -> dict[str, float]:
         speed_kph = math.hypot(north_m_s, east_m_s) * KPH_PER_M_S
-        out = {"speed_kph": speed_kph, "dist_o_m": float(self.view.dist_o_m(north_m, east_m))}
+        out = {
+            "speed_kph": speed_kph,
+            "dist_o_m": min(float(self.view.dist_o_m(north_m, east_m)), MAX_DIST_O_M),
+        }
         for lab in self.p.labels:
             out[lab] = float(self.view.label_probability(lab, north_m, east_m))
         stop_obs = at_stop = 0.0
-        for k, (sn, se) in enumerate(self.view.stop_signs):
-            if k in self.served:
+        for sn, se in self.view.stop_signs:
+            if self._is_served(sn, se):
                 continue
             d = math.hypot(sn - north_m, se - east_m)
             ahead = (sn - north_m) * north_m_s + (se - east_m) * east_m_s >= 0
@@ -66,7 +75,7 @@ class SignalDeriver:
                 stop_obs = 1.0
             if d <= self.p.at_stop_m and speed_kph < self.p.stopped_kph:
                 at_stop = 1.0
-                self.served.add(k)
+                self.served.append((sn, se))
         out["stop_obs"] = stop_obs
         out["at_stop"] = at_stop
         return out

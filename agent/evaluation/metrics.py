@@ -1,0 +1,260 @@
+"""Robustness metrics of a flight (pure: numpy arrays and dataclasses in and out).
+
+Per rule and mode segment (the stretch of the flight flown under one mode's rules):
+  robustness      rho(phi, 0) on the segment, offline (`agent.stl.robustness`)
+  series          rho over time of the rule's body: for `G[0,inf] psi` the values
+                  rho(psi, t), whose minimum is `robustness`; otherwise rho(phi, t)
+  worst           min of the series (the worst moment)
+  mean_margin     mean of the series (the average robustness margin)
+  mean_violation  mean of -series over the violating samples (0 when none)
+  violations      number of maximal intervals where the series is negative
+  violation_s, violation_fraction, first_violation_s
+Across runs (`aggregate`): the mean robustness, the mean violation magnitude over runs that
+violated, the worst case, and the frequency of violating runs with a Wilson 95 % interval.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..rules import RuleSet
+from ..stl import Always, Formula, robustness
+from ..stl.offline import as_trace, evaluate_all
+
+
+@dataclass(frozen=True)
+class RuleMetrics:
+    rule_id: str
+    mode: str
+    kind: str
+    priority: int
+    robustness: float
+    worst: float
+    mean_margin: float
+    mean_violation: float
+    violations: int
+    violation_s: float
+    violation_fraction: float
+    first_violation_s: float | None  # from the segment start
+    t0_s: float
+    samples: int
+
+
+@dataclass
+class RunMetrics:
+    rules: list[RuleMetrics] = field(default_factory=list)
+    goal_reached: bool = False
+    duration_s: float = 0.0
+    path_length_m: float = 0.0
+    final_cost: float = math.nan
+    replans: int = 0
+    mode_switches: list[dict[str, Any]] = field(default_factory=list)
+    hard_violations: int = 0
+    signal_source: str = "estimate"  # "truth" in simulation
+    belief_error: dict[str, float] = field(default_factory=dict)
+
+    def rule(self, rule_id: str, mode: str) -> RuleMetrics | None:
+        for r in self.rules:
+            if r.rule_id == rule_id and r.mode == mode:
+                return r
+        return None
+
+    def as_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["rules"] = [asdict(r) for r in self.rules]
+        return d
+
+
+def body_series(phi: Formula, signals: Mapping[str, np.ndarray], dt: float) -> np.ndarray:
+    """rho over time of the rule's body (see the module docstring)."""
+    if isinstance(phi, Always) and phi.lo == 0 and math.isinf(phi.hi):
+        phi = phi.arg
+    arrays, n = as_trace(phi, signals)
+    return np.asarray(evaluate_all(phi, arrays, n, dt)[phi], float)
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    if not mask.any():
+        return []
+    edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1, strict=True))
+
+
+def rule_metrics(
+    rule_id: str,
+    mode: str,
+    kind: str,
+    priority: int,
+    phi: Formula,
+    signals: Mapping[str, np.ndarray],
+    dt: float,
+    segment: tuple[int, int] | None = None,
+    t0_s: float = 0.0,
+) -> RuleMetrics:
+    """Metrics of one rule over `segment` (indices [a, b)) of the trace. Temporal operators
+    see the whole trace, also past the segment's end: an obligation that starts under a
+    mode (leave the sidewalk within 5 s) is judged on what really followed, not cut off
+    by the next mode switch."""
+    n = len(next(iter(signals.values()))) if signals else 0
+    a, b = segment if segment is not None else (0, n)
+    if b <= a:
+        nan = math.nan
+        return RuleMetrics(
+            rule_id, mode, kind, priority, nan, nan, nan, 0.0, 0, 0.0, 0.0, None, t0_s, 0
+        )
+    body = isinstance(phi, Always) and phi.lo == 0 and math.isinf(phi.hi)
+    full = body_series(phi, signals, dt)
+    s = full[a:b]
+    rho0 = float(s.min()) if body else float(robustness(phi, signals, dt)[a])
+    finite = s[np.isfinite(s)]
+    bad = s < 0
+    runs = _runs(bad)
+    first = float(np.flatnonzero(bad)[0] * dt) if bad.any() else None
+    return RuleMetrics(
+        rule_id,
+        mode,
+        kind,
+        priority,
+        rho0,
+        float(s.min()),
+        float(finite.mean()) if len(finite) else math.inf,
+        float(-s[bad].mean()) if bad.any() else 0.0,
+        len(runs),
+        float(bad.sum() * dt),
+        float(bad.mean()),
+        first,
+        t0_s,
+        b - a,
+    )
+
+
+def mode_segments(mode: np.ndarray) -> list[tuple[str, int, int]]:
+    """(mode, first index, end index exclusive) of each contiguous stretch."""
+    out: list[tuple[str, int, int]] = []
+    if len(mode) == 0:
+        return out
+    cuts = np.flatnonzero(mode[1:] != mode[:-1]) + 1
+    bounds = [0, *cuts.tolist(), len(mode)]
+    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+        out.append((str(mode[a]), a, b))
+    return out
+
+
+def signal_source(samples: Mapping[str, np.ndarray], names: Sequence[str]) -> tuple[str, dict]:
+    """The true signals where the record has them (simulation), else the believed ones."""
+    if all(f"true_{n}" in samples and np.isfinite(samples[f"true_{n}"]).all() for n in names):
+        return "truth", {n: samples[f"true_{n}"] for n in names}
+    return "estimate", {n: samples[n] for n in names if n in samples}
+
+
+def flight_metrics(
+    samples: Mapping[str, np.ndarray],
+    events: Sequence[Mapping[str, Any]],
+    dt: float,
+    rules: RuleSet,
+    signal_names: Sequence[str],
+) -> RunMetrics:
+    out = RunMetrics()
+    t = samples.get("t_s", np.zeros(0))
+    if len(t) == 0:
+        return out
+    source, raw = signal_source(samples, signal_names)
+    sig = {k: np.asarray(v, float) for k, v in raw.items()}
+    out.signal_source = source
+    out.duration_s = float(t[-1] - t[0])
+    prefix = "true_" if source == "truth" else ""
+    ne = np.stack([samples[f"{prefix}north_m"], samples[f"{prefix}east_m"]], axis=1)
+    out.path_length_m = float(np.linalg.norm(np.diff(ne, axis=0), axis=1).sum())
+    for m, a, b in mode_segments(np.asarray(samples["mode"])):
+        mode = rules.modes[m]
+        for s in (*mode.specs, *mode.soft):
+            rm = rule_metrics(
+                s.rule_id, m, s.kind, s.priority, s.formula, sig, dt, (a, b), float(t[a])
+            )
+            out.rules.append(rm)
+            if s.kind in ("hard", "map"):
+                out.hard_violations += rm.violations
+    out.replans = sum(1 for e in events if e.get("kind") == "replan")
+    out.goal_reached = any(
+        e.get("kind") == "phase" and e.get("to_phase") == "land" and e.get("reason") == "at goal"
+        for e in events
+    )
+    out.mode_switches = [
+        {
+            "t_s": e["trigger_t_s"],
+            "from": e["from"],
+            "to": e["to"],
+            "reason": e["reason"],
+            "latency_s": e["latency_s"],
+            "since_crossing_s": e.get("since_crossing_s"),
+        }
+        for e in events
+        if e.get("kind") == "mode_switched"
+    ]
+    if source == "truth":
+        for n in ("dist_o_m", *[x for x in signal_names if x in ("sidewalk", "grass")]):
+            if n in samples:
+                a_, b_ = np.asarray(samples[n], float), np.asarray(samples[f"true_{n}"], float)
+                ok = np.isfinite(a_) & np.isfinite(b_) & (a_ < 1e3) & (b_ < 1e3)
+                if ok.any():
+                    out.belief_error[f"{n}_mae"] = float(np.abs(a_[ok] - b_[ok]).mean())
+        pos_err = np.hypot(
+            samples["north_m"] - samples["true_north_m"], samples["east_m"] - samples["true_east_m"]
+        )
+        out.belief_error["position_mae_m"] = float(np.nanmean(pos_err))
+    return out
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval for a proportion k/n."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = k / n
+    den = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / den
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, c - h), min(1.0, c + h))
+
+
+@dataclass(frozen=True)
+class AggregateRule:
+    rule_id: str
+    mode: str
+    runs: int
+    mean_robustness: float
+    worst: float
+    mean_violation: float  # over runs that violated; 0 when none did
+    violation_frequency: float
+    ci95: tuple[float, float]
+
+
+def aggregate(runs: Sequence[RunMetrics]) -> list[AggregateRule]:
+    """The paper's cross-run metrics per (rule, mode)."""
+    by: dict[tuple[str, str], list[float]] = {}
+    for r in runs:
+        for m in r.rules:
+            if math.isfinite(m.robustness):
+                by.setdefault((m.rule_id, m.mode), []).append(m.robustness)
+    out = []
+    for (rid, mode), vals in sorted(by.items()):
+        v = np.array(vals)
+        bad = v < 0
+        k = int(bad.sum())
+        out.append(
+            AggregateRule(
+                rid,
+                mode,
+                len(v),
+                float(v.mean()),
+                float(v.min()),
+                float(-v[bad].mean()) if k else 0.0,
+                k / len(v),
+                wilson(k, len(v)),
+            )
+        )
+    return out

@@ -1,0 +1,163 @@
+"""One planning round as the runtime does it (pure): the active mode's cost map and belief
+-> a screened, time-parameterised route from the current position to the goal.
+
+The problem is cropped to the box around start and goal plus a margin (planning time grows
+with the area, the route rarely needs more), planned with the 16-connected grid planner,
+given full stops at the stop signs not yet served, and screened against the mode's hard
+specs (`Screener`: segment repair, escalation, typed failure). A start inside the buffer
+(the vehicle was near an obstacle when the buffer grew, e.g. at a mode switch) first
+escapes straight to the nearest free cell.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from ..rules import ModeRules
+from ..signals import MapView, signals_along
+from .grid_planner import GridPlanner
+from .problem import Problem, StartInLethal
+from .screening import Screener, ScreeningResult
+from .trajectory import Trajectory, parameterise, stops_at_signs
+
+
+@dataclass(frozen=True)
+class RouteSettings:
+    speed_m_s: float
+    down_m: float
+    accel_m_s2: float = 0.5
+    dt_s: float = 0.1
+    crop_margin_m: float = 15.0
+    pause_margin_s: float = 0.5
+    escape_max_m: float = 3.0
+
+
+@dataclass(frozen=True)
+class Route:
+    trajectory: Trajectory
+    path: np.ndarray
+    stops: tuple[tuple[int, float], ...]
+    screening: ScreeningResult
+    escape: bool  # the route starts by leaving the buffer
+
+
+class HiddenSigns:
+    """A map view without the stop signs already served (they ask for no second stop)."""
+
+    def __init__(self, view: MapView, served: Sequence[tuple[float, float]], radius_m: float):
+        self.view = view
+        self._signs = [
+            s
+            for s in view.stop_signs
+            if all(math.hypot(s[0] - a, s[1] - b) > radius_m for a, b in served)
+        ]
+
+    def dist_o_m(self, north_m: float, east_m: float) -> float:
+        return self.view.dist_o_m(north_m, east_m)
+
+    def label_probability(self, label: str, north_m: float, east_m: float) -> float:
+        return self.view.label_probability(label, north_m, east_m)
+
+    @property
+    def stop_signs(self) -> Sequence[tuple[float, float]]:
+        return self._signs
+
+
+def pause_s(mode: ModeRules) -> float:
+    """The longest stop any of the mode's rules asks for (rule 4.2's `pause_s`)."""
+    return max((float(s.params["pause_s"]) for s in mode.specs if "pause_s" in s.params), default=0)
+
+
+def crop(problem: Problem, points: np.ndarray, margin_m: float) -> Problem:
+    r = problem.resolution_m
+    lo, hi = points.min(axis=0) - margin_m, points.max(axis=0) + margin_m
+    rows, cols = problem.cost.shape
+    i0 = max(0, int(math.floor((lo[0] - problem.origin_n_m) / r)))
+    i1 = min(rows, int(math.ceil((hi[0] - problem.origin_n_m) / r)) + 1)
+    j0 = max(0, int(math.floor((lo[1] - problem.origin_e_m) / r)))
+    j1 = min(cols, int(math.ceil((hi[1] - problem.origin_e_m) / r)) + 1)
+    return Problem(
+        problem.cost[i0:i1, j0:j1],
+        r,
+        problem.origin_n_m + i0 * r,
+        problem.origin_e_m + j0 * r,
+        problem.start_ne_m,
+        problem.goal_ne_m,
+    )
+
+
+def nearest_free(problem: Problem, max_m: float) -> tuple[float, float] | None:
+    """Centre of the free cell nearest to the start, within `max_m`."""
+    i, j = problem.cell(problem.start_ne_m)
+    if not problem.inside(i, j):
+        return None
+    free = np.isfinite(problem.cost)
+    if not free.any():
+        return None
+    dist, (ii, jj) = ndimage.distance_transform_edt(~free, return_indices=True)
+    if dist[i, j] * problem.resolution_m > max_m:
+        return None
+    return problem.centre(int(ii[i, j]), int(jj[i, j]))
+
+
+def plan_route(
+    cost: np.ndarray,
+    resolution_m: float,
+    origin_ne_m: tuple[float, float],
+    view: MapView,
+    mode: ModeRules,
+    start_ne_m: tuple[float, float],
+    goal_ne_m: tuple[float, float],
+    settings: RouteSettings,
+    served_signs: Sequence[tuple[float, float]] = (),
+    planner: GridPlanner | None = None,
+) -> Route:
+    """Plan, add the stops, screen; raises `PlanningError` subclasses (incl. ScreeningFailed)."""
+    full = Problem(cost, resolution_m, origin_ne_m[0], origin_ne_m[1], start_ne_m, goal_ne_m)
+    problem = crop(full, np.array([start_ne_m, goal_ne_m], float), settings.crop_margin_m)
+    head: list[tuple[float, float]] = []
+    i, j = problem.cell(start_ne_m)
+    if problem.inside(i, j) and not np.isfinite(problem.cost[i, j]):
+        free = nearest_free(problem, settings.escape_max_m)
+        if free is None:
+            raise StartInLethal(
+                f"start {start_ne_m} is in the buffer and no free cell is within "
+                f"{settings.escape_max_m} m"
+            )
+        head = [start_ne_m]
+        problem = Problem(
+            problem.cost,
+            resolution_m,
+            problem.origin_n_m,
+            problem.origin_e_m,
+            free,
+            goal_ne_m,
+        )
+    view = HiddenSigns(view, served_signs, 1.5)
+    pause = pause_s(mode)
+    stop_pause = pause + settings.pause_margin_s if pause > 0 else 0.0
+
+    def make(path: np.ndarray) -> Trajectory:
+        full_path = np.concatenate([np.array(head, float).reshape(-1, 2), path])
+        p, stops = (
+            stops_at_signs(full_path, list(view.stop_signs), stop_pause)
+            if stop_pause > 0
+            else (full_path, ())
+        )
+        return parameterise(
+            p, settings.speed_m_s, settings.accel_m_s2, settings.down_m, settings.dt_s, stops
+        )
+
+    screener = Screener(mode.specs, lambda tr: signals_along(tr, view), make, settings.dt_s)
+    result = screener.screen(problem, planner or GridPlanner(16))
+    best = np.concatenate([np.array(head, float).reshape(-1, 2), result.best.path])
+    if stop_pause > 0:
+        path, stops = stops_at_signs(best, list(view.stop_signs), stop_pause)
+    else:
+        path, stops = best, ()
+    return Route(result.best.trajectory, path, stops, result, bool(head))

@@ -1,0 +1,95 @@
+"""What the agent believes about the ground (pure): the semantic grid fused from camera
+frames and the active mode's cost map derived from it, with the view the STL signals read.
+
+A mode switch discards the cost map and rebuilds it for the new mode from the same
+semantic grid (the paper's procedure); the grid itself is kept, it is what was seen.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .config import AgentConfig, CameraConfig
+from .mapping.camera_model import Intrinsics, Mount, Pose
+from .mapping.costmap import CostMap, CostParams, build_costmap, update_costmap
+from .mapping.grid import GridSpec, Window
+from .mapping.projection import project_frame
+from .mapping.semantic import SemanticGrid
+from .mapping.view import BeliefView
+from .rules import ModeRules, RuleSet
+
+
+def camera_model(cfg: CameraConfig) -> tuple[Intrinsics, Mount]:
+    intr = Intrinsics(
+        cfg.width_px,
+        cfg.height_px,
+        cfg.fx_px,
+        cfg.fy_px,
+        cfg.cx_px if cfg.cx_px is not None else cfg.width_px / 2,
+        cfg.cy_px if cfg.cy_px is not None else cfg.height_px / 2,
+    )
+    return intr, Mount(cfg.pitch_deg, cfg.forward_m, cfg.right_m, cfg.down_m)
+
+
+def plan_margin_m(resolution_m: float) -> float:
+    """Buffer beyond the rule's clearance the planner keeps: obstacle cells are resolution
+    sized and the vehicle tracks its path to a few decimetres."""
+    return 0.75 * resolution_m + 0.25
+
+
+class WorldModel:
+    def __init__(self, cfg: AgentConfig, rules: RuleSet, mode: str) -> None:
+        self.cfg = cfg
+        self.rules = rules
+        self.labels = tuple(rules.labels)
+        self.grid = GridSpec.square(
+            cfg.map.size_m, cfg.map.resolution_m, cfg.map.origin_north_m, cfg.map.origin_east_m
+        )
+        self.sgrid = SemanticGrid(self.grid, self.labels, cfg.map.decay_per_s)
+        self.intr, self.mount = camera_model(cfg.camera)
+        self.frames = 0
+        self.set_mode(mode)
+
+    def params_for(self, mode: ModeRules) -> CostParams:
+        p = CostParams.from_mode(
+            mode, self.labels, self.rules.obstacle_labels, self.cfg.map.unknown_cost_per_m
+        )
+        return dataclasses.replace(
+            p, clearance_m=p.clearance_m + plan_margin_m(self.grid.resolution_m)
+        )
+
+    def set_mode(self, mode: str) -> None:
+        """Discard the cost map and rebuild it for `mode` from the semantic grid."""
+        self.mode = self.rules.modes[mode]
+        self.cmap = build_costmap(
+            self.grid, self.sgrid.probs, self.sgrid.known, self.params_for(self.mode)
+        )
+        self.view = BeliefView(self.cmap, self.sgrid)
+
+    def observe(self, probs: np.ndarray, pose: Pose, t_s: float) -> Window:
+        """Fuse one segmented frame taken at `pose`; returns the cells whose cost changed."""
+        obs = project_frame(probs, self.intr, self.mount, pose, self.grid)
+        win = self.sgrid.update(obs, t_s)
+        if win.empty:
+            return win
+        self.cmap, dirty = update_costmap(self.cmap, self.sgrid.probs, self.sgrid.known, win)
+        self.view = BeliefView(self.cmap, self.sgrid)
+        self.frames += 1
+        return dirty
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """Arrays for the flight record (cost map, labels, what was seen)."""
+        return {
+            "cost": self.cmap.cost,
+            "dist_o_m": self.cmap.dist_o_m.astype(np.float32),
+            "known": self.sgrid.known,
+            "label": np.where(self.sgrid.known, self.sgrid.probs.argmax(axis=2), -1).astype(
+                np.int8
+            ),
+            "labels": np.array(self.labels),
+            "origin_ne_m": np.array([self.grid.origin_n_m, self.grid.origin_e_m]),
+            "resolution_m": np.array(self.grid.resolution_m),
+            "mode": np.array(self.mode.name),
+        }

@@ -1,0 +1,144 @@
+"""The full agent (`agent.runtime.Agent`) flying a scenario against the simulated vehicle
+and camera: in lockstep (one process, simulated clock, `InProcessVehicle`) or in real time
+(the simulated PX4 as its own process on UDP, the agent through real MAVSDK).
+
+This is what `safenav sim` runs; the flight record it writes is the T&E input.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agent.config import AgentConfig
+from agent.mapping.camera_model import Pose
+from agent.perception.color import ColorSegmenter
+from agent.perception.segmenter import Segmenter
+from agent.rules import RuleSet
+from agent.runtime import Agent, Outcome, RuntimeOptions
+
+from .camera_stream import SimCamera
+from .inproc import InProcessVehicle
+from .lockstep import run_lockstep
+from .lockstep_flight import vehicle_params
+from .px4 import SimPX4
+from .scenario import Scenario
+from .world import Scene, TruthView
+
+
+class SimFrameFeed:
+    """Frames rendered from the simulated vehicle's true pose, one per period."""
+
+    def __init__(self, camera: SimCamera) -> None:
+        self.camera = camera
+
+    async def next(self, timeout_s: float) -> tuple[float, np.ndarray] | None:
+        await asyncio.sleep(timeout_s)
+        img = self.camera.next_frame()
+        if img is None:
+            return None
+        return asyncio.get_running_loop().time(), img
+
+
+@dataclass
+class SimRun:
+    outcome: Outcome
+    sim_s: float
+    wall_s: float
+    compute_charged_s: float
+    record_dir: Path | None
+    agent: Agent | None = None
+
+
+def _true_state(sim: SimPX4) -> Callable[[], tuple[float, float, float, float, float, float]]:
+    def f() -> tuple[float, float, float, float, float, float]:
+        n, e, d = sim.state.pos_ned_m
+        vn, ve, vd = sim.state.vel_ned_m_s
+        return (n, e, d, vn, ve, vd)
+
+    return f
+
+
+def _sim_pose(sim: SimPX4) -> Callable[[], Pose]:
+    def f() -> Pose:
+        n, e, d = sim.state.pos_ned_m
+        return Pose(n, e, d, sim.state.yaw_rad)
+
+    return f
+
+
+async def fly_agent(
+    sc: Scenario,
+    cfg: AgentConfig,
+    rules: RuleSet,
+    seed: int,
+    record_dir: Path | None,
+    segmenter: Segmenter | None = None,
+    options: RuntimeOptions | None = None,
+    setup: Callable[[Agent, InProcessVehicle], None] | None = None,
+) -> tuple[Outcome, Agent]:
+    """One flight in the running (lockstep) loop with the in-process vehicle."""
+    scene = Scene(sc, seed=seed)
+    veh = InProcessVehicle(vehicle_params(sc, seed))
+    await veh.connect()
+    assert veh.sim is not None
+    sim = veh.sim
+    camera = SimCamera(scene, cfg.camera, _sim_pose(sim), lambda: sim.t_s, seed=seed)
+    meta: dict[str, Any] = {
+        "scenario": sc.name,
+        "seed": seed,
+        "simulated": True,
+        "start_ne_m": sc.start_ne_m,
+        "truth": {
+            "trees": [(t.north_m, t.east_m, t.radius_m) for t in scene.trees],
+            "stop_signs": [(s.ne_m[0], s.ne_m[1]) for s in sc.stop_signs],
+        },
+    }
+    agent = Agent(
+        cfg,
+        rules,
+        veh,
+        SimFrameFeed(camera),
+        segmenter or ColorSegmenter(),
+        sc.goal_ne_m,
+        record_dir=record_dir,
+        options=options or RuntimeOptions(offload=False),
+        truth=TruthView(scene),
+        true_state=_true_state(sim),
+        meta=meta,
+    )
+    if setup is not None:
+        setup(agent, veh)
+    async with agent:
+        outcome = await agent.run()
+        # let PX4 finish landing before the vehicle goes away
+        t_end = asyncio.get_running_loop().time() + 30
+        while sim.armed and asyncio.get_running_loop().time() < t_end:
+            await asyncio.sleep(0.5)
+    return outcome, agent
+
+
+def fly_lockstep(
+    sc: Scenario,
+    cfg: AgentConfig,
+    rules: RuleSet,
+    seed: int | None = None,
+    record_dir: Path | None = None,
+    charge_compute: bool = True,
+    segmenter: Segmenter | None = None,
+    setup: Callable[[Agent, InProcessVehicle], None] | None = None,
+) -> SimRun:
+    """Fly the scenario in lockstep; with `charge_compute` the agent's compute time counts
+    as simulated time (latencies are real, the rest runs as fast as the CPU allows)."""
+    seed = sc.seed if seed is None else seed
+    wall0 = time.perf_counter()
+    (outcome, agent), sim_s, _, charged = run_lockstep(
+        fly_agent(sc, cfg, rules, seed, record_dir, segmenter, setup=setup), charge_compute
+    )
+    return SimRun(outcome, sim_s, time.perf_counter() - wall0, charged, record_dir, agent)
