@@ -280,5 +280,9 @@ def bench_flight(
     typer.echo(json.dumps(res, indent=2) if json_out else flight.table(res))
 
 
+from .cli_flight import register  # noqa: E402
+
+register(app)
+
 if __name__ == "__main__":  # pragma: no cover
     app()

@@ -94,6 +94,7 @@ class MqttConfig(_Section):
     tls: bool = False
     ca_file: Path | None = None
     topic_prefix: Annotated[str, Field(pattern=r"^[A-Za-z0-9_/-]+$")] = "safenav"
+    command_token: SecretStr | None = None  # commands must carry it; None: commands disabled
     status_hz: Positive = 2.0
 
 

@@ -11,8 +11,8 @@ Tasks (named as below in logs):
               active mode -> flight record; violations and predicted violations -> replan
   battery     battery telemetry and PX4's warning -> mode manager (debounce, hysteresis)
   attitude    latest yaw for the camera pose
-  commands    validated ground-link commands (mode, goal, hold, resume, land)
-  groundlink  MQTT (optional); broker loss never reaches flight
+  groundlink  MQTT (optional); broker loss never reaches flight; its validated commands
+              (mode, goal, hold, resume, land) arrive through `apply_command`
   heartbeat   systemd WATCHDOG=1 while the control loop is alive
 Non-critical tasks are restarted with backoff when they fail. Stages pass frozen values
 (estimates, routes, mode switches) through attributes that hold only the latest value.
@@ -48,6 +48,7 @@ from .planning.problem import PlanningError
 from .planning.route import HiddenSigns, Route, RouteSettings, plan_route
 from .rules import RuleSet
 from .sdnotify import Notifier, watchdog_period_s
+from .signals import SIGNAL_NAMES as SIGNALS
 from .signals import MapView, SignalDeriver, signals_along
 from .stl import OnlineMonitor, robustness
 from .world_model import WorldModel
@@ -66,7 +67,6 @@ PHASES = (
     "landed",
     "failed",
 )
-SIGNALS = ("speed_kph", "dist_o_m", "sidewalk", "grass", "stop_obs", "at_stop")
 STATE = ("north_m", "east_m", "down_m", "north_m_s", "east_m_s", "down_m_s")
 
 
@@ -169,7 +169,6 @@ class Agent:
         self.recorder: Recorder | None = None
         self.record_dir = record_dir
         self.meta = meta or {}
-        self.commands: asyncio.Queue[Any] = asyncio.Queue(maxsize=16)
         self._crashes: dict[str, int] = {}
         self._battery_pct = math.nan
         self._signs_planned = 0
@@ -220,6 +219,7 @@ class Agent:
                 for name, m in self.rules.modes.items()
             },
             "started_unix_s": time.time(),
+            "clock_t0_s": self.clock.now(),
             **self.meta,
         }
         self._rule_ids = ids
@@ -254,7 +254,6 @@ class Agent:
                     ("monitor", self._monitor, True),
                     ("battery", self._battery, True),
                     ("attitude", self._attitude, True),
-                    ("commands", self._commands, True),
                     ("heartbeat", self._heartbeat, True),
                 ]
                 if self.groundlink is not None:
@@ -524,7 +523,7 @@ class Agent:
         }
         self._hard = {s.rule_id for s in mode.specs}
         self._statuses = dict.fromkeys(self.monitors, "undecided")
-        self._predicted: set[str] = set()
+        self._predicted = set()
 
     def _finish_monitors(self) -> None:
         if not self.monitors:
@@ -729,11 +728,6 @@ class Agent:
         async for a in self.vehicle.attitudes():
             if math.isfinite(a.yaw_deg):
                 self.yaw_rad = math.radians(a.yaw_deg)
-
-    async def _commands(self) -> None:
-        while True:
-            cmd = await self.commands.get()
-            self.apply_command(cmd)
 
     def apply_command(self, cmd: Any) -> None:
         """A validated, authorised command (`agent.groundlink.Command`)."""

@@ -22,6 +22,7 @@ import numpy as np
 from .planning.trajectory import Trajectory
 
 KPH_PER_M_S = 3.6
+SIGNAL_NAMES = ("speed_kph", "dist_o_m", "sidewalk", "grass", "stop_obs", "at_stop")
 MAX_DIST_O_M = 1e4  # the rules file's range for dist_o_m: "no obstacle seen" reads as this
 
 

@@ -13,7 +13,7 @@ import numpy as np
 
 from .config import AgentConfig, CameraConfig
 from .mapping.camera_model import Intrinsics, Mount, Pose
-from .mapping.costmap import CostMap, CostParams, build_costmap, update_costmap
+from .mapping.costmap import CostParams, build_costmap, update_costmap
 from .mapping.grid import GridSpec, Window
 from .mapping.projection import project_frame
 from .mapping.semantic import SemanticGrid

@@ -1,7 +1,7 @@
 """Test and evaluation: flight records, robustness metrics, reports, campaigns."""
 
 from .metrics import RuleMetrics, RunMetrics, aggregate, flight_metrics, rule_metrics
-from .record import Record, RecordError, Recorder, load_record
+from .record import Record, Recorder, RecordError, load_record
 
 __all__ = [
     "Record",

@@ -158,7 +158,9 @@ def flight_metrics(
     dt: float,
     rules: RuleSet,
     signal_names: Sequence[str],
+    t0_s: float = 0.0,
 ) -> RunMetrics:
+    """`t0_s`: the agent clock at start; mode-switch times are reported from it."""
     out = RunMetrics()
     t = samples.get("t_s", np.zeros(0))
     if len(t) == 0:
@@ -186,7 +188,7 @@ def flight_metrics(
     )
     out.mode_switches = [
         {
-            "t_s": e["trigger_t_s"],
+            "t_s": e["trigger_t_s"] - t0_s,
             "from": e["from"],
             "to": e["to"],
             "reason": e["reason"],

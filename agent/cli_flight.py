@@ -1,0 +1,130 @@
+"""`safenav run`, `safenav sim`, `safenav report` and `safenav eval` (registered on the main
+typer app by `agent.cli`)."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from .config import AgentConfig, ConfigError, load_config
+from .rules import RulesError, RuleSet, load_rules
+
+DEFAULT_CONFIG = Path("config/agent.yaml")
+
+
+def _goal(text: str | None) -> tuple[float, float] | None:
+    if text is None:
+        return None
+    try:
+        n, e = (float(v) for v in text.split(","))
+    except ValueError:
+        raise typer.BadParameter(f"--goal {text!r}: expected NORTH,EAST in metres") from None
+    return (n, e)
+
+
+def _load(config: Path) -> tuple[AgentConfig, RuleSet]:
+    try:
+        cfg = load_config(config)
+        rules = load_rules(cfg.rules_file)
+    except (ConfigError, RulesError) as e:
+        typer.echo(f"error: {e}", err=True)
+        raise typer.Exit(2) from None
+    return cfg, rules
+
+
+def run(
+    config: Annotated[Path, typer.Option(help="agent config")] = DEFAULT_CONFIG,
+    goal: Annotated[str | None, typer.Option(help="NORTH,EAST in m from home")] = None,
+    out: Annotated[Path | None, typer.Option(help="flight record folder")] = None,
+) -> None:
+    """Fly a real vehicle or PX4 SITL (MAVSDK on the config's connection URL)."""
+    from .evaluation import load_record
+    from .evaluation.report import write_report
+    from .logs import configure_logging
+    from .service import record_dir_for, run_agent
+
+    cfg, rules = _load(config)
+    configure_logging(cfg.logging.level, cfg.logging.json_output)
+    target = _goal(goal) or cfg.goal_north_east_m
+    rec = record_dir_for(cfg, out)
+    outcome = asyncio.run(run_agent(cfg, rules, target, rec))
+    summ = write_report(load_record(rec), rules)
+    typer.echo(json.dumps({"record": str(rec), **_brief(summ), "reason": outcome.reason}))
+    raise typer.Exit(0 if outcome.goal_reached else 1)
+
+
+def _brief(summ: dict[str, object]) -> dict[str, object]:
+    keys = ("goal_reached", "duration_s", "hard_violations", "mode_switches", "replans")
+    return {k: summ.get(k) for k in keys}
+
+
+def sim(
+    scenario: Annotated[str, typer.Option(help="scenario name or file")] = "paper",
+    lockstep: Annotated[
+        bool, typer.Option("--lockstep/--realtime", help="simulated clock, or wall clock + MAVSDK")
+    ] = True,
+    out: Annotated[Path, typer.Option(help="output folder")] = Path("out/sim"),
+    seed: Annotated[int | None, typer.Option(help="scenario seed")] = None,
+    config: Annotated[Path, typer.Option(help="agent config")] = DEFAULT_CONFIG,
+) -> None:
+    """Fly the full agent through a simulated scenario; write the record and the report."""
+    from sitl.scenario import ScenarioError, load_scenario, scenario_path
+
+    from .evaluation import load_record
+    from .evaluation.report import write_report
+    from .logs import configure_logging
+
+    cfg, rules = _load(config)
+    configure_logging(cfg.logging.level, cfg.logging.json_output)
+    try:
+        sc = load_scenario(scenario_path(scenario))
+    except ScenarioError as e:
+        typer.echo(f"error: {e}", err=True)
+        raise typer.Exit(2) from None
+    out.mkdir(parents=True, exist_ok=True)
+    rec = out
+    if lockstep:
+        from sitl.agent_sim import fly_lockstep
+
+        run_ = fly_lockstep(sc, cfg, rules, seed=seed, record_dir=rec)
+        outcome = run_.outcome
+        extra = {"simulated_s": run_.sim_s, "wall_s": run_.wall_s}
+    else:
+        from sitl.realtime import fly_realtime
+
+        outcome = fly_realtime(sc, cfg, rules, rec, scenario, seed, str(config))
+        extra = {}
+    summ = write_report(load_record(rec), rules)
+    summ.update(extra)
+    (rec / "summary.json").write_text(json.dumps(summ, indent=2))
+    typer.echo(json.dumps({"out": str(rec), **_brief(summ), **extra}, indent=2))
+    raise typer.Exit(0 if outcome.goal_reached and outcome.phase == "landed" else 1)
+
+
+def report(
+    record: Annotated[Path, typer.Argument(help="flight record folder")],
+    out: Annotated[Path | None, typer.Option(help="write here instead of the record")] = None,
+    config: Annotated[Path, typer.Option(help="agent config (for the rules)")] = DEFAULT_CONFIG,
+) -> None:
+    """Metrics, summary.json, report.md and figures for a flight record."""
+    from .evaluation import RecordError, load_record
+    from .evaluation.report import write_report
+
+    _, rules = _load(config)
+    try:
+        rec = load_record(record)
+    except RecordError as e:
+        typer.echo(f"error: {e}", err=True)
+        raise typer.Exit(2) from None
+    summ = write_report(rec, rules, out)
+    typer.echo(json.dumps(_brief(summ), indent=2))
+
+
+def register(app: typer.Typer) -> None:
+    app.command("run")(run)
+    app.command("sim")(sim)
+    app.command("report")(report)

@@ -1,0 +1,70 @@
+"""The full agent in real time against the simulator in its own process: the simulated PX4
+on UDP (MAVLink, as PX4 SITL) with its MJPEG camera, and the agent through real MAVSDK and
+OpenCV, exactly as `safenav run` flies PX4 SITL."""
+
+from __future__ import annotations
+
+import asyncio
+import socket
+from pathlib import Path
+
+from agent.config import AgentConfig
+from agent.rules import RuleSet
+from agent.runtime import Outcome
+
+from .processes import free_udp_port, spawn_sitl
+from .scenario import Scenario
+
+
+def free_tcp_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def fly_realtime(
+    sc: Scenario,
+    cfg: AgentConfig,
+    rules: RuleSet,
+    record_dir: Path,
+    scenario_arg: str,
+    seed: int | None = None,
+    config_file: str = "config/agent.yaml",
+) -> Outcome:
+    """`scenario_arg` is what `python -m sitl run --scenario` takes (a name or a file)."""
+    from agent.service import run_agent
+
+    p_in, p_out, p_cam = free_udp_port(), free_udp_port(), free_tcp_port()
+    proc = spawn_sitl(
+        "run",
+        "--scenario",
+        scenario_arg,
+        "--config",
+        config_file,
+        "--listen",
+        f"127.0.0.1:{p_in}",
+        "--send-to",
+        f"127.0.0.1:{p_out}",
+        "--camera-port",
+        str(p_cam),
+        quiet=True,
+    )
+    try:
+        run_cfg = cfg.model_copy(
+            update={
+                "vehicle": cfg.vehicle.model_copy(
+                    update={"connection_url": f"udpin://0.0.0.0:{p_out}"}
+                ),
+                "camera": cfg.camera.model_copy(
+                    update={"source": f"http://127.0.0.1:{p_cam}/stream.mjpg"}
+                ),
+            }
+        )
+        meta = {"scenario": sc.name, "seed": seed, "simulated": True, "realtime": True}
+        return asyncio.run(run_agent(run_cfg, rules, sc.goal_ne_m, record_dir, meta=meta))
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(10)
+        except Exception:
+            proc.kill()

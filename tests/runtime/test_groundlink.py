@@ -1,0 +1,211 @@
+"""MQTT ground link against a real mosquitto: telemetry out, commands validated in."""
+
+import asyncio
+import json
+from typing import Any
+
+import aiomqtt
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from pydantic import SecretStr
+
+from agent.config import MqttConfig
+from agent.groundlink import Command, CommandRejected, GroundLink, parse_command
+
+TOKEN = "op-token-123"
+MODES = ("normal", "low_battery")
+VALID = [
+    {"cmd": "switch_mode", "mode": "low_battery", "token": TOKEN},
+    {"cmd": "goal", "north_m": 12.5, "east_m": -3.0, "token": TOKEN, "id": "g1"},
+    {"cmd": "hold", "token": TOKEN},
+    {"cmd": "resume", "token": TOKEN},
+    {"cmd": "land", "token": TOKEN},
+]
+
+
+@pytest.mark.parametrize("payload", VALID)
+def test_valid_commands_parse(payload: dict[str, Any]) -> None:
+    cmd = parse_command(json.dumps(payload).encode(), TOKEN, MODES)
+    assert cmd.cmd == payload["cmd"]
+
+
+def _mutations() -> st.SearchStrategy[bytes]:
+    """Payloads that must all be rejected: each is broken in at least one way."""
+    base = st.sampled_from(VALID)
+    wrong_token = base.map(lambda d: {**d, "token": d["token"] + "x"})
+    no_token = base.map(lambda d: {k: v for k, v in d.items() if k != "token"})
+    extra = (
+        st.tuples(base, st.text(min_size=1, max_size=8))
+        .filter(lambda t: t[1] not in Command.model_fields)
+        .map(lambda t: {**t[0], t[1]: 1})
+    )
+    bad_field = st.sampled_from(
+        [
+            ("cmd", None),
+            ("cmd", 3),
+            ("cmd", "fly_away"),
+            ("cmd", ""),
+            ("token", None),
+            ("token", 3),
+            ("token", ""),
+            ("token", [1]),
+            ("mode", 3),
+            ("mode", "fly_away"),
+            ("mode", ""),
+            ("mode", [1]),
+            ("north_m", "x"),
+            ("north_m", [1]),
+            ("north_m", 1e9),
+            ("east_m", True),
+        ]
+    )
+    bad_value = st.tuples(base, bad_field).map(lambda t: {**t[0], t[1][0]: t[1][1]})
+    non_finite = st.sampled_from(["NaN", "Infinity", "-Infinity", "1e999"]).map(
+        lambda v: f'{{"cmd": "goal", "north_m": {v}, "east_m": 0, "token": "{TOKEN}"}}'
+    )
+    as_json = st.one_of(wrong_token, no_token, extra).map(lambda d: json.dumps(d).encode())
+    junk = st.one_of(
+        st.binary(max_size=64),
+        st.text(max_size=40).map(str.encode),
+        st.just(b"[1, 2]"),
+        st.just(b"x" * 5000),
+        st.just(json.dumps({"cmd": "switch_mode", "token": TOKEN}).encode()),
+        st.just(json.dumps({"cmd": "goal", "north_m": 1.0, "token": TOKEN}).encode()),
+        st.just(json.dumps({"cmd": "hold", "mode": "normal", "token": TOKEN}).encode()),
+        st.just(json.dumps({"cmd": "switch_mode", "mode": "turbo", "token": TOKEN}).encode()),
+    )
+    return st.one_of(
+        as_json, junk, non_finite.map(str.encode), bad_value.map(lambda d: json.dumps(d).encode())
+    )
+
+
+@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
+@given(_mutations())
+def test_malformed_or_unauthorised_commands_are_rejected(payload: bytes) -> None:
+    try:
+        parse_command(payload, TOKEN, MODES)
+    except CommandRejected:
+        return
+    raise AssertionError(f"accepted a mutated payload: {payload!r}")
+
+
+def test_commands_are_disabled_without_a_token() -> None:
+    with pytest.raises(CommandRejected, match="disabled"):
+        parse_command(json.dumps(VALID[2]).encode(), None, MODES)
+
+
+def _cfg(b: Any, **kw: Any) -> MqttConfig:
+    return MqttConfig(
+        enabled=True,
+        host=b.host,
+        port=b.port,
+        username=b.username,
+        password=SecretStr(b.password) if b.password else None,
+        command_token=SecretStr(TOKEN),
+        status_hz=50,
+        **kw,
+    )
+
+
+async def _wait(pred: Any, timeout_s: float = 10.0) -> None:
+    t_end = asyncio.get_running_loop().time() + timeout_s
+    while not pred():
+        if asyncio.get_running_loop().time() > t_end:
+            raise AssertionError("condition not met in time")
+        await asyncio.sleep(0.02)
+
+
+async def test_link_publishes_and_takes_only_valid_commands(broker: Any) -> None:
+    got: list[Command] = []
+    loop = asyncio.get_running_loop()
+    link = GroundLink(_cfg(broker), "uav-7", MODES, got.append, loop.time)
+    task = asyncio.create_task(link.run())
+    seen: dict[str, list[Any]] = {}
+    async with aiomqtt.Client(
+        broker.host, broker.port, username=broker.username, password=broker.password
+    ) as client:
+        await client.subscribe("safenav/uav-7/#")
+        await _wait(lambda: link.connected)
+
+        async def listen() -> None:
+            async for m in client.messages:
+                seen.setdefault(str(m.topic), []).append(m.payload)
+
+        lt = asyncio.create_task(listen())
+        link.publish_state(
+            {"t_s": 1.0, "mode": "normal", "speed_kph": float("nan")},
+            {"R1": {"lower": -1.0, "upper": 2.0, "status": "undecided"}},
+        )
+        link.publish_mode("normal", "start")
+        bad = [
+            b"{",
+            json.dumps({**VALID[0], "token": "nope"}).encode(),
+            json.dumps({"cmd": "self_destruct", "token": TOKEN}).encode(),
+        ]
+        for p in bad:
+            await client.publish("safenav/uav-7/cmd", p, qos=1)
+        await client.publish("safenav/uav-7/cmd", json.dumps(VALID[1]).encode(), qos=1)
+        await _wait(lambda: len(seen.get("safenav/uav-7/cmd/result", [])) == 4)
+        lt.cancel()
+    task.cancel()
+    await asyncio.gather(task, return_exceptions=True)
+    assert [c.cmd for c in got] == ["goal"] and got[0].north_m == 12.5
+    assert link.rejected == 3 and link.accepted == 1
+    results = [json.loads(p) for p in seen["safenav/uav-7/cmd/result"]]
+    assert [r["accepted"] for r in results] == [False, False, False, True]
+    assert "unauthorised" in results[1]["reason"]
+    assert seen["safenav/uav-7/status"][0] == b"online"
+    state = json.loads(seen["safenav/uav-7/state"][0])
+    assert state["mode"] == "normal" and state["speed_kph"] is None  # NaN -> null
+    assert json.loads(seen["safenav/uav-7/robustness"][0])["R1"]["upper"] == 2.0
+
+
+async def test_broker_down_then_up_never_blocks(broker_factory: Any) -> None:
+    """Publishing while the broker is down returns at once; the link connects when the
+    broker appears and then delivers the newest messages."""
+    proc, b = broker_factory(auth=False)
+    proc.terminate()
+    proc.wait(5)
+    loop = asyncio.get_running_loop()
+    link = GroundLink(_cfg(b), "uav-8", MODES, lambda c: None, loop.time, outbox_size=8)
+    task = asyncio.create_task(link.run())
+    t0 = loop.time()
+    for k in range(100):
+        link.publish_event({"t_s": float(k), "kind": "tick"})
+    assert loop.time() - t0 < 0.05 and len(link.outbox) == 8  # bounded: the oldest dropped
+    await asyncio.sleep(1.0)
+    assert not link.connected and task.done() is False
+    # the broker comes back on the same port
+    import shutil
+    import subprocess
+    from pathlib import Path
+
+    conf = Path(proc.args[2]).read_text()
+    cf = Path(proc.args[2])
+    cf.write_text(conf)
+    p2 = subprocess.Popen(
+        [shutil.which("mosquitto") or "/usr/sbin/mosquitto", "-c", str(cf)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        await _wait(lambda: link.connected, 40)
+        await _wait(lambda: not link.outbox, 10)
+    finally:
+        task.cancel()
+        await asyncio.gather(task, return_exceptions=True)
+        p2.terminate()
+        p2.wait(5)
+    assert link.connects == 1
+
+
+async def test_wrong_credentials_are_survived(broker: Any) -> None:
+    broker.password = "wrong"
+    loop = asyncio.get_running_loop()
+    link = GroundLink(_cfg(broker), "uav-9", MODES, lambda c: None, loop.time)
+    task = asyncio.create_task(link.run())
+    await asyncio.sleep(1.5)
+    assert not link.connected and not task.done()
+    task.cancel()
+    await asyncio.gather(task, return_exceptions=True)
