@@ -51,6 +51,23 @@ def hold_altitude(
     return VelocitySetpoint(0.0, 0.0, gains.kp_alt_per_s * (down_m - est.pos_ned_m[2]), yaw_deg)
 
 
+def hold_position(
+    north_m: float,
+    east_m: float,
+    down_m: float,
+    est: Estimate,
+    gains: TrackerGains,
+    yaw_deg: float,
+) -> VelocitySetpoint:
+    """Hold a point: position feedback so a long hold does not drift with the wind."""
+    corr = gains.kp_pos_per_s * np.array([north_m - est.pos_ned_m[0], east_m - est.pos_ned_m[1]])
+    norm = float(np.linalg.norm(corr))
+    if norm > gains.max_correction_m_s:
+        corr *= gains.max_correction_m_s / norm
+    vd = gains.kp_alt_per_s * (down_m - est.pos_ned_m[2])
+    return VelocitySetpoint(float(corr[0]), float(corr[1]), vd, yaw_deg)
+
+
 @dataclass(frozen=True)
 class ShieldLimits:
     speed_limit_kph: float

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from .clock import Clock
-from .control import Shield, StaleGuard, TrackerGains, hold_altitude, track
+from .control import Shield, StaleGuard, TrackerGains, hold_altitude, hold_position, track
 from .estimation import Estimate, StateEstimator
 from .link import StatusSample, StatusText, Vehicle, VehicleError, VelocitySetpoint
 from .logs import get_logger
@@ -78,6 +78,7 @@ class Pilot:
         self._took: PX4TookControl | None = None
         self.landing = False
         self.traj: Trajectory | None = None
+        self.hold_ne_m: tuple[float, float] | None = None
         self.traj_t0 = 0.0
         self._interrupted = False
         self._tasks: list[asyncio.Task[Any]] = []
@@ -192,6 +193,7 @@ class Pilot:
             raise PilotError("not in offboard: call start() first")
         t0 = self.clock.now()
         self.traj, self.traj_t0 = traj, t0
+        self.hold_ne_m = None
         done = asyncio.Event()
         self._interrupted = False
         try:
@@ -256,15 +258,23 @@ class Pilot:
         self.last_control_t = sent
 
     async def hover(self, seconds: float) -> None:
-        """Hold position in offboard (zero horizontal velocity, altitude held)."""
+        """Hold position in offboard: the point where the vehicle was when the hold began
+        (kept across consecutive hover calls until the next `fly`), altitude held."""
         period = 1.0 / self.cfg.rate_hz
         t_end = self.clock.now() + seconds
         next_t = self.clock.now()
         while self.clock.now() < t_end:
             if self._took is not None:
                 raise self._took
+            est = self.estimate()
+            if self.hold_ne_m is None:
+                # the point the vehicle stops at from its current speed (no overshoot back)
+                v = np.array(est.vel_ned_m_s[:2])
+                stop = v * float(np.linalg.norm(v)) / (2 * self.shield.limits.max_accel_m_s2)
+                self.hold_ne_m = (est.pos_ned_m[0] + stop[0], est.pos_ned_m[1] + stop[1])
+            n, e = self.hold_ne_m
             await self._send(
-                hold_altitude(self.hold_down_m, self.estimate(), self.cfg.gains, self.yaw_deg)
+                hold_position(n, e, self.hold_down_m, est, self.cfg.gains, self.yaw_deg)
             )
             next_t += period
             await self.clock.sleep(max(0.0, next_t - self.clock.now()))

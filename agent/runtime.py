@@ -45,13 +45,13 @@ from .modes import NORMAL, ModeManager, ModePolicy, ModeSwitch
 from .perception.segmenter import Segmenter
 from .pilot import Pilot, PilotConfig
 from .planning.problem import PlanningError
-from .planning.route import HiddenSigns, Route, RouteSettings, plan_route
+from .planning.route import HiddenSigns, Route, RouteSettings, out_of_buffer, plan_route
 from .rules import RuleSet
 from .sdnotify import Notifier, watchdog_period_s
 from .signals import SIGNAL_NAMES as SIGNALS
 from .signals import MapView, SignalDeriver, signals_along
 from .stl import OnlineMonitor, robustness
-from .world_model import WorldModel
+from .world_model import WorldModel, plan_margin_m
 
 log = get_logger("runtime")
 
@@ -175,6 +175,7 @@ class Agent:
         self._rule_ids: list[str] = []
         self._hard: set[str] = set()
         self._predicted: set[str] = set()
+        self._deferred_mode: str | None = None
         self.fault_injector: Callable[[str], None] | None = None  # tests: raise inside a task
 
     # -- lifecycle -------------------------------------------------------------------------
@@ -354,8 +355,9 @@ class Agent:
                 self.outcome.reason = "operator: land"
                 return
             if self.pending_switch is not None:
+                to = self.pending_switch.to_mode
                 await self._apply_switch(self.pending_switch)
-                reason = f"mode switch to {self.mode_name}"
+                reason = f"mode switch to {to}"
             if self.hold_requested or not self.camera_ok:
                 await self._hold_until_clear()
                 if self.land_requested:
@@ -424,7 +426,7 @@ class Agent:
         served = list(self.deriver.served)
         limits = ShieldLimits(mode.speed_limit_kph)
         settings = RouteSettings(
-            speed_m_s=limits.max_horizontal_m_s * 0.8,
+            speed_m_s=limits.max_horizontal_m_s * 0.9,
             down_m=-self.cfg.vehicle.takeoff_altitude_m,
             dt_s=self.cfg.rates.monitor_dt_s,
         )
@@ -482,24 +484,27 @@ class Agent:
 
     async def _apply_switch(self, sw: ModeSwitch) -> None:
         """The paper's procedure: hold, discard specs and cost map, rebuild both for the new
-        mode from the same semantic grid, replan (the caller), resume."""
+        mode from the same semantic grid, replan (the caller), resume.
+
+        The new mode's rules apply from the moment they can be met: once the vehicle is
+        below the new speed limit (it slows here) and outside the new, larger obstacle
+        buffer (the new route starts by leaving it; until then the old rules are
+        monitored)."""
         self.pending_switch = None
         self.set_phase("hold", f"mode switch to {sw.to_mode}")
-        self._finish_monitors()
         if self.recorder is not None:
             self.recorder.costmap(f"before_{sw.to_mode}", **self.world.snapshot())
         self.world.set_mode(sw.to_mode)
         self.deriver.view = self.world.view
         new = self.rules.modes[sw.to_mode]
         self.shield.set_limits(ShieldLimits(new.speed_limit_kph))
-        # the new speed limit applies from the new plan on: slow below it first
         t_end = self.clock.now() + 2.0
         while (
             self.pilot.estimate().speed_kph > 0.8 * new.speed_limit_kph and self.clock.now() < t_end
         ):
             await self.pilot.hover(1.0 / self.cfg.rates.control_hz)
-        self.mode_name = sw.to_mode
-        self._start_monitors()
+        self._deferred_mode = sw.to_mode
+        self._maybe_start_mode(self.world.view.dist_o_m(*self.pilot.estimate().pos_ned_m[:2]))
         self.outcome.mode_switches.append(
             {
                 "t_s": sw.t_s,
@@ -511,7 +516,19 @@ class Agent:
             }
         )
         if self.groundlink is not None:
-            self.groundlink.publish_mode(self.mode_name, sw.reason)
+            self.groundlink.publish_mode(sw.to_mode, sw.reason)
+
+    def _maybe_start_mode(self, dist_o_m: float) -> None:
+        """Hand the monitors over to the deferred mode once its buffer is respected."""
+        mode = self._deferred_mode
+        margin = plan_margin_m(self.world.grid.resolution_m) / 2  # for the belief's error
+        if mode is None or dist_o_m < self.rules.modes[mode].clearance_m + margin:
+            return
+        self._deferred_mode = None
+        self._finish_monitors()
+        self.mode_name = mode
+        self._start_monitors()
+        self.event("rules_active", mode=mode)
 
     # -- monitors --------------------------------------------------------------------------
     def _start_monitors(self) -> None:
@@ -538,6 +555,7 @@ class Agent:
         n, e, d = est.pos_ned_m
         vn, ve, vd = est.vel_ned_m_s
         sig = self.deriver.step(n, e, vn, ve)
+        self._maybe_start_mode(sig["dist_o_m"])
         verdicts = {}
         for rid, mon in self.monitors.items():
             v = mon.update(sig)
@@ -684,7 +702,10 @@ class Agent:
         if k >= len(traj.t_s) - 2:
             return
         ahead = traj.pos_ne_m[k:]
-        if not np.isfinite(self.world.cmap.cost_at(ahead[:, 0], ahead[:, 1])).all():
+        free = np.isfinite(self.world.cmap.cost_at(ahead[:, 0], ahead[:, 1]))
+        if route.escape and not free[0]:
+            free = free[int(np.argmax(free)) :] if free.any() else free[:0]  # leaving the buffer
+        if not free.all():
             self.reasons.append("a newly seen obstacle buffer blocks the route")
             self.interrupt.set()
             return
@@ -701,6 +722,8 @@ class Agent:
             self.interrupt.set()
             return
         sig = signals_along(rest, view)
+        if route.escape:
+            sig = out_of_buffer(sig, self.world.mode.clearance_m)
         for s in self.world.mode.specs:
             rho = float(robustness(s.formula, sig, traj_dt(traj))[0])
             if rho < 0:

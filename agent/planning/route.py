@@ -73,6 +73,15 @@ def pause_s(mode: ModeRules) -> float:
     return max((float(s.params["pause_s"]) for s in mode.specs if "pause_s" in s.params), default=0)
 
 
+def out_of_buffer(sig: dict[str, np.ndarray], clearance_m: float) -> dict[str, np.ndarray]:
+    """The predicted signals from the moment the vehicle is out of the obstacle buffer: a
+    route that starts by leaving it (after a mode switch grew the buffer) is judged by the
+    mode's rules from then on, as the runtime applies them in flight."""
+    out = np.flatnonzero(sig["dist_o_m"] >= clearance_m)
+    k = int(out[0]) if len(out) else len(sig["dist_o_m"]) - 1
+    return {name: v[k:] for name, v in sig.items()}
+
+
 def crop(problem: Problem, points: np.ndarray, margin_m: float) -> Problem:
     r = problem.resolution_m
     lo, hi = points.min(axis=0) - margin_m, points.max(axis=0) + margin_m
@@ -153,7 +162,11 @@ def plan_route(
             p, settings.speed_m_s, settings.accel_m_s2, settings.down_m, settings.dt_s, stops
         )
 
-    screener = Screener(mode.specs, lambda tr: signals_along(tr, view), make, settings.dt_s)
+    def signals(tr: Trajectory) -> dict[str, np.ndarray]:
+        sig = signals_along(tr, view)
+        return out_of_buffer(sig, mode.clearance_m) if head else sig
+
+    screener = Screener(mode.specs, signals, make, settings.dt_s)
     result = screener.screen(problem, planner or GridPlanner(16))
     best = np.concatenate([np.array(head, float).reshape(-1, 2), result.best.path])
     if stop_pause > 0:
