@@ -124,7 +124,48 @@ def report(
     typer.echo(json.dumps(_brief(summ), indent=2))
 
 
+def evaluate(
+    scenario: Annotated[str, typer.Option(help="scenario name or file")] = "paper",
+    seeds: Annotated[str, typer.Option(help="e.g. 0-49 or 1,3,5-7")] = "0-9",
+    config: Annotated[
+        list[Path] | None, typer.Option(help="agent config per configuration (repeat)")
+    ] = None,
+    out: Annotated[Path, typer.Option(help="campaign folder")] = Path("out/eval"),
+    workers: Annotated[int, typer.Option(help="local worker processes")] = 1,
+    dask: Annotated[str | None, typer.Option(help="Dask scheduler, e.g. tcp://host:8786")] = None,
+) -> None:
+    """Lockstep trials across seeds and configurations; the paper's comparison table."""
+    from .evaluation.campaign import (
+        aggregate_results,
+        parse_seeds,
+        plan_trials,
+        run_campaign,
+        write_comparison,
+    )
+
+    configs = [str(c) for c in (config or [DEFAULT_CONFIG])]
+    for c in configs:
+        _load(Path(c))  # refuse to start on an invalid file
+    try:
+        seed_list = parse_seeds(seeds)
+    except ValueError as e:
+        typer.echo(f"error: --seeds: {e}", err=True)
+        raise typer.Exit(2) from None
+    out.mkdir(parents=True, exist_ok=True)
+    trials = plan_trials(scenario, seed_list, configs, out)
+    results = run_campaign(trials, workers=workers, dask_address=dask)
+    agg = aggregate_results(results)
+    write_comparison(agg, out)
+    typer.echo(
+        json.dumps(
+            {lab: {k: v for k, v in a.items() if k != "rules"} for lab, a in agg.items()},
+            indent=2,
+        )
+    )
+
+
 def register(app: typer.Typer) -> None:
     app.command("run")(run)
     app.command("sim")(sim)
     app.command("report")(report)
+    app.command("eval")(evaluate)

@@ -83,6 +83,11 @@ class ModesConfig(_Section):
     dwell_s: Annotated[float, Field(ge=0)] = 2.0
     hysteresis_percent: Annotated[float, Field(ge=0, le=20)] = 2.0
     use_px4_warning: bool = True
+    auto_switch: bool = True  # False: stay in normal (campaign baseline "normal only")
+
+
+class PlanningConfig(_Section):
+    screen: bool = True  # screen candidates against the hard STL specs before flying them
 
 
 class MqttConfig(_Section):
@@ -117,6 +122,7 @@ class AgentConfig(BaseSettings):
     segmenter: SegmenterConfig = SegmenterConfig()
     map: MapConfig = MapConfig()
     modes: ModesConfig = ModesConfig()
+    planning: PlanningConfig = PlanningConfig()
     mqtt: MqttConfig = MqttConfig()
     logging: LoggingConfig = LoggingConfig()
 

@@ -432,9 +432,20 @@ class Agent:
         )
         origin = (cm.spec.origin_n_m, cm.spec.origin_e_m)
 
+        screen = self.cfg.planning.screen
+
         def job() -> Route:
             return plan_route(
-                cm.cost, cm.spec.resolution_m, origin, view, mode, start, goal, settings, served
+                cm.cost,
+                cm.spec.resolution_m,
+                origin,
+                view,
+                mode,
+                start,
+                goal,
+                settings,
+                served,
+                screen=screen,
             )
 
         return job
@@ -717,6 +728,8 @@ class Agent:
             stops=(),
         )
         view = HiddenSigns(self.world.view, self.deriver.served, 1.5)
+        if not self.cfg.planning.screen:
+            return  # the unscreened baseline flies its route as planned
         if len(view.stop_signs) > self._signs_planned:
             self.reasons.append("a stop sign came into view")
             self.interrupt.set()
@@ -741,8 +754,8 @@ class Agent:
                 continue
             self._battery_pct = b.remaining_percent
             warning = any("low battery" in t.text.lower() for t in self.pilot.texts)
-            if not self.monitoring:
-                continue  # no switch on the ground or while landing
+            if not self.monitoring or not self.cfg.modes.auto_switch:
+                continue  # no switch on the ground, while landing, or when disabled
             sw = self.modes.battery(b.t_s, b.remaining_percent, warning)
             if sw is not None:
                 self._request_switch(sw)

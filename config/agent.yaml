@@ -48,6 +48,10 @@ modes:
   dwell_s: 2.0              # ... for this long (debounce)
   hysteresis_percent: 2.0   # a dip must exceed this margin before the dwell starts
   use_px4_warning: true     # PX4's battery warning state also triggers the switch
+  auto_switch: true         # false: never switch automatically (a "normal only" baseline)
+
+planning:
+  screen: true              # screen every candidate against the hard STL specs before flying
 
 mqtt:
   enabled: false

@@ -125,6 +125,7 @@ def plan_route(
     settings: RouteSettings,
     served_signs: Sequence[tuple[float, float]] = (),
     planner: GridPlanner | None = None,
+    screen: bool = True,
 ) -> Route:
     """Plan, add the stops, screen; raises `PlanningError` subclasses (incl. ScreeningFailed)."""
     full = Problem(cost, resolution_m, origin_ne_m[0], origin_ne_m[1], start_ne_m, goal_ne_m)
@@ -166,7 +167,7 @@ def plan_route(
         sig = signals_along(tr, view)
         return out_of_buffer(sig, mode.clearance_m) if head else sig
 
-    screener = Screener(mode.specs, signals, make, settings.dt_s)
+    screener = Screener(mode.specs if screen else (), signals, make, settings.dt_s)
     result = screener.screen(problem, planner or GridPlanner(16))
     best = np.concatenate([np.array(head, float).reshape(-1, 2), result.best.path])
     if stop_pause > 0:

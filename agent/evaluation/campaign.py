@@ -1,0 +1,356 @@
+"""Campaigns: lockstep trials over seeds x configurations, on local processes or a Dask
+cluster, resumable, aggregated into the paper's cross-run metrics.
+
+Layout of `out`:
+  trials/<config>/seed-<n>/     the flight record, summary.json, report of one trial
+  comparison.json / comparison.md / worst_robustness.png / violation_frequency.png
+
+A trial whose summary.json exists is not run again (resume after an interruption). Each
+seed randomises the scenario the same way for every configuration: tree positions
+(+-0.4 m), wind (+-0.4 m/s each axis), battery start (+-3 %), camera noise.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Trial:
+    scenario: str
+    config: str  # agent config file
+    label: str  # the configuration's name in the comparison
+    seed: int
+    out: str
+
+    @property
+    def dir(self) -> Path:
+        return Path(self.out) / "trials" / self.label / f"seed-{self.seed}"
+
+
+def parse_seeds(text: str) -> list[int]:
+    """`0-49`, `3`, `1,4,7-9`."""
+    out: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        if not part:
+            continue
+        if "-" in part:
+            a, b = part.split("-", 1)
+            lo, hi = int(a), int(b)
+            if hi < lo:
+                raise ValueError(f"seed range {part!r} is empty")
+            out.extend(range(lo, hi + 1))
+        else:
+            out.append(int(part))
+    if not out:
+        raise ValueError(f"no seeds in {text!r}")
+    return sorted(set(out))
+
+
+def randomised(sc: Any, seed: int) -> Any:
+    """The scenario perturbed by `seed` (the same perturbation for every configuration)."""
+    rng = np.random.default_rng(10_000 + seed)
+    trees = [
+        t.model_copy(
+            update={"ne_m": tuple(float(v) for v in np.add(t.ne_m, rng.uniform(-0.4, 0.4, 2)))}
+        )
+        for t in sc.trees
+    ]
+    wind = sc.wind.model_copy(
+        update={
+            "north_m_s": sc.wind.north_m_s + float(rng.uniform(-0.4, 0.4)),
+            "east_m_s": sc.wind.east_m_s + float(rng.uniform(-0.4, 0.4)),
+        }
+    )
+    battery = sc.battery.model_copy(
+        update={
+            "start_percent": float(np.clip(sc.battery.start_percent + rng.uniform(-3, 3), 1, 100))
+        }
+    )
+    camera = sc.camera.model_copy(
+        update={"noise_std": float(max(0.0, sc.camera.noise_std + rng.uniform(-1, 3)))}
+    )
+    return sc.model_copy(
+        update={"trees": trees, "wind": wind, "battery": battery, "camera": camera, "seed": seed}
+    )
+
+
+def run_trial(trial: Trial) -> dict[str, Any]:
+    """One lockstep flight and its report (in a worker process or on a Dask worker)."""
+    from agent.config import load_config
+    from agent.evaluation import load_record
+    from agent.evaluation.report import write_report
+    from agent.logs import configure_logging
+    from agent.rules import load_rules
+    from sitl.agent_sim import fly_lockstep
+    from sitl.scenario import load_scenario, scenario_path
+
+    configure_logging("error")
+    cfg = load_config(trial.config)
+    rules = load_rules(cfg.rules_file)
+    sc = randomised(load_scenario(scenario_path(trial.scenario)), trial.seed)
+    d = trial.dir
+    d.mkdir(parents=True, exist_ok=True)
+    wall0 = time.perf_counter()
+    run = fly_lockstep(sc, cfg, rules, seed=trial.seed, record_dir=d, charge_compute=False)
+    summ = write_report(load_record(d), rules)
+    summ.update(
+        label=trial.label,
+        seed=trial.seed,
+        completed=run.outcome.phase == "landed",
+        outcome_reason=run.outcome.reason,
+        wall_s=time.perf_counter() - wall0,
+    )
+    tmp = d / "summary.json.tmp"
+    tmp.write_text(json.dumps(summ, indent=2))
+    tmp.replace(d / "summary.json")  # written last: its presence marks the trial done
+    return summ
+
+
+def plan_trials(
+    scenario: str, seeds: Sequence[int], configs: Sequence[str], out: Path
+) -> list[Trial]:
+    labels = [Path(c).stem for c in configs]
+    if len(set(labels)) != len(labels):
+        labels = [f"{k}-{lab}" for k, lab in enumerate(labels)]
+    return [
+        Trial(scenario, str(c), lab, s, str(out))
+        for c, lab in zip(configs, labels, strict=True)
+        for s in seeds
+    ]
+
+
+def _progress(done: int, total: int, t0: float) -> None:
+    rate = done / max(time.perf_counter() - t0, 1e-9) * 60
+    sys.stderr.write(f"\r{done}/{total} trials, {rate:.1f} per minute")
+    sys.stderr.flush()
+
+
+def run_campaign(
+    trials: Sequence[Trial],
+    workers: int = 1,
+    dask_address: str | None = None,
+    dask_client: Any = None,
+    progress: Callable[[int, int, float], None] = _progress,
+) -> list[dict[str, Any]]:
+    """Run the trials not yet done; return every trial's summary (done before or now)."""
+    results: list[dict[str, Any]] = []
+    todo = []
+    for t in trials:
+        p = t.dir / "summary.json"
+        if p.exists():
+            results.append(json.loads(p.read_text()))
+        else:
+            todo.append(t)
+    t0 = time.perf_counter()
+    total = len(trials)
+    progress(len(results), total, t0)
+    if not todo:
+        return results
+    if dask_address is not None or dask_client is not None:
+        from distributed import Client
+        from distributed import as_completed as dask_completed
+
+        client = dask_client or Client(dask_address)
+        try:
+            futs = client.map(run_trial, todo, pure=False)
+            for f in dask_completed(futs):
+                results.append(f.result())
+                progress(len(results), total, t0)
+        finally:
+            if dask_client is None:
+                client.close()
+    elif workers <= 1:
+        for t in todo:
+            results.append(run_trial(t))
+            progress(len(results), total, t0)
+    else:
+        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+            futures = [pool.submit(run_trial, t) for t in todo]
+            for f in as_completed(futures):
+                results.append(f.result())
+                progress(len(results), total, t0)
+    sys.stderr.write("\n")
+    return results
+
+
+def aggregate_results(results: Iterable[dict[str, Any]]) -> dict[str, Any]:
+    """Per configuration: completion, goal rate, hard violations, and per (rule, mode) the
+    mean robustness, worst case, mean violation magnitude and violation frequency (Wilson
+    95 % interval), over the trials."""
+    from .metrics import wilson
+
+    by_label: dict[str, list[dict[str, Any]]] = {}
+    for r in results:
+        by_label.setdefault(r["label"], []).append(r)
+    out: dict[str, Any] = {}
+    for label, runs in sorted(by_label.items()):
+        rules: dict[str, dict[str, Any]] = {}
+        for run in runs:
+            for rid, modes in run["rules"].items():
+                for mode, m in modes.items():
+                    rho = m["robustness"]
+                    if isinstance(rho, str) or rho is None:
+                        rho = math.inf if rho == "inf" else -math.inf if rho == "-inf" else None
+                    if rho is None:
+                        continue
+                    rules.setdefault(f"{rid}/{mode}", {"values": [], "kind": m["kind"]})[
+                        "values"
+                    ].append(float(rho))
+        table = {}
+        for key, d in sorted(rules.items()):
+            v = np.array(d["values"])
+            bad = v < 0
+            k = int(bad.sum())
+            table[key] = {
+                "kind": d["kind"],
+                "runs": len(v),
+                "mean_robustness": float(v[np.isfinite(v)].mean())
+                if np.isfinite(v).any()
+                else None,
+                "worst": float(v.min()),
+                "mean_violation": float(-v[bad].mean()) if k else 0.0,
+                "violation_frequency": k / len(v),
+                "ci95": wilson(k, len(v)),
+                "values": v.tolist(),
+            }
+        lat = [
+            sw["latency_s"]
+            for r in runs
+            for sw in r["mode_switches"]
+            if sw.get("latency_s") is not None
+        ]
+        out[label] = {
+            "trials": len(runs),
+            "completed": sum(bool(r.get("completed")) for r in runs),
+            "goal_rate": float(np.mean([bool(r["goal_reached"]) for r in runs])),
+            "hard_violations_mean": float(np.mean([r["hard_violations"] for r in runs])),
+            "runs_with_hard_violations": sum(r["hard_violations"] > 0 for r in runs),
+            "mode_switch_latency_s_median": float(np.median(lat)) if lat else None,
+            "duration_s_mean": float(np.mean([r["duration_s"] for r in runs])),
+            "rules": table,
+        }
+    return out
+
+
+def write_comparison(agg: dict[str, Any], out: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    (out / "comparison.json").write_text(json.dumps(agg, indent=2))
+    labels = list(agg)
+    keys = sorted({k for a in agg.values() for k in a["rules"]})
+    lines = [
+        "# Campaign comparison",
+        "",
+        "| | " + " | ".join(labels) + " |",
+        "|---|" + "---|" * len(labels),
+    ]
+    for row in (
+        "trials",
+        "completed",
+        "goal_rate",
+        "hard_violations_mean",
+        "runs_with_hard_violations",
+        "mode_switch_latency_s_median",
+        "duration_s_mean",
+    ):
+        vals = [agg[lab][row] for lab in labels]
+        lines.append(f"| {row} | " + " | ".join(_cell(v) for v in vals) + " |")
+    lines += [
+        "",
+        "Per rule and mode: mean robustness / worst / violation frequency [95 % CI]",
+        "",
+        "| rule/mode | " + " | ".join(labels) + " |",
+        "|---|" + "---|" * len(labels),
+    ]
+    for k in keys:
+        cells = []
+        for lab in labels:
+            r = agg[lab]["rules"].get(k)
+            if r is None:
+                cells.append("-")
+                continue
+            lo, hi = r["ci95"]
+            cells.append(
+                f"{_cell(r['mean_robustness'])} / {_cell(r['worst'])} / "
+                f"{r['violation_frequency']:.2f} [{lo:.2f}, {hi:.2f}]"
+            )
+        lines.append(f"| {k} | " + " | ".join(cells) + " |")
+    figs = []
+    fig, ax = plt.subplots(figsize=(max(6, len(keys) * 1.2), 4))
+    width = 0.8 / max(1, len(labels))
+    for i, lab in enumerate(labels):
+        data = [
+            np.clip(agg[lab]["rules"].get(k, {"values": [np.nan]})["values"], -3, 3) for k in keys
+        ]
+        pos = np.arange(len(keys)) + i * width
+        ax.boxplot(
+            data,
+            positions=pos,
+            widths=width * 0.9,
+            patch_artist=True,
+            boxprops={"facecolor": f"C{i}", "alpha": 0.5},
+            label=lab,
+        )
+    ax.axhline(0, color="grey", lw=0.5)
+    ax.set_xticks(
+        np.arange(len(keys)) + width * (len(labels) - 1) / 2, keys, rotation=45, fontsize=7
+    )
+    ax.set_ylabel("robustness per trial (clipped +-3)")
+    ax.legend(fontsize=7)
+    p = out / "worst_robustness.png"
+    fig.savefig(p, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    figs.append(p)
+    fig, ax = plt.subplots(figsize=(max(6, len(keys) * 1.2), 4))
+    for i, lab in enumerate(labels):
+        f = np.array(
+            [
+                agg[lab]["rules"].get(k, {"violation_frequency": np.nan})["violation_frequency"]
+                for k in keys
+            ]
+        )
+        ci = np.array([agg[lab]["rules"].get(k, {"ci95": (np.nan, np.nan)})["ci95"] for k in keys])
+        pos = np.arange(len(keys)) + i * width
+        ax.bar(pos, f, width * 0.9, color=f"C{i}", alpha=0.7, label=lab)
+        ax.errorbar(pos, f, yerr=[f - ci[:, 0], ci[:, 1] - f], fmt="none", ecolor="k", lw=1)
+    ax.set_xticks(
+        np.arange(len(keys)) + width * (len(labels) - 1) / 2, keys, rotation=45, fontsize=7
+    )
+    ax.set_ylabel("fraction of trials violating (95 % CI)")
+    ax.set_ylim(0, 1)
+    ax.legend(fontsize=7)
+    p = out / "violation_frequency.png"
+    fig.savefig(p, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    figs.append(p)
+    lines += [""] + [f"![{f.stem}]({f.name})" for f in figs]
+    (out / "comparison.md").write_text("\n".join(lines) + "\n")
+    return figs
+
+
+def _cell(v: Any) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.3f}"
+    return str(v)
+
+
+def trial_dicts(trials: Sequence[Trial]) -> list[dict[str, Any]]:
+    return [asdict(t) for t in trials]

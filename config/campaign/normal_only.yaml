@@ -1,0 +1,66 @@
+# Campaign baseline: no automatic switch to low_battery (normal rules throughout).
+# safenav agent settings. Every key can be overridden by an environment variable:
+# SAFENAV_<SECTION>__<KEY>, e.g. SAFENAV_VEHICLE__CONNECTION_URL=udpin://0.0.0.0:14550.
+# Relative paths are relative to this file's folder.
+rules_file: ../rules.yaml
+output_dir: ../../out
+# goal in metres from home (north, east); may also come from --goal or an MQTT command
+goal_north_east_m: null
+
+vehicle:
+  connection_url: udpin://0.0.0.0:14540   # PX4 SITL's offboard link (MAVSDK listens)
+  vehicle_id: safenav-1
+  connect_timeout_s: 30
+  health_timeout_s: 60
+  takeoff_altitude_m: 5.0
+
+rates:
+  control_hz: 20        # offboard setpoints; PX4 needs > 2 Hz, safenav requires >= 20
+  perception_hz: 5
+  planning_hz: 2
+  monitor_dt_s: 0.1     # STL sample period
+
+camera:
+  source: http://127.0.0.1:8554/stream.mjpg   # device index, file, RTSP or HTTP MJPEG URL
+  width_px: 352
+  height_px: 352
+  fx_px: 300.0
+  fy_px: 300.0
+  pitch_deg: 60.0       # below the horizon; 90 = looking straight down
+  reconnect_backoff_s: 0.5
+  stale_after_s: 2.0
+
+segmenter:
+  backend: color        # clipseg (extra "vlm") or color
+  model: CIDAS/clipseg-rd64-refined   # hub id or local folder for clipseg
+  threads: 2
+  dtype: auto           # auto (bf16 where the CPU computes it natively), fp32 or bf16
+
+map:
+  size_m: 100
+  resolution_m: 0.25
+  origin_north_m: -50
+  origin_east_m: -50
+  decay_per_s: 0.0
+  unknown_cost_per_m: 2.0
+
+modes:
+  low_battery_percent: 30   # switch to low_battery below this ...
+  dwell_s: 2.0              # ... for this long (debounce)
+  hysteresis_percent: 2.0   # a dip must exceed this margin before the dwell starts
+  use_px4_warning: true     # PX4's battery warning state also triggers the switch
+  auto_switch: false        # false: never switch automatically (a "normal only" baseline)
+
+planning:
+  screen: true              # screen every candidate against the hard STL specs before flying
+
+mqtt:
+  enabled: false
+  host: 127.0.0.1
+  port: 1883
+  topic_prefix: safenav
+  status_hz: 2
+
+logging:
+  level: info
+  json_output: null         # null: JSON lines unless on a terminal

@@ -1,0 +1,75 @@
+"""Campaigns: a small one aggregates correctly, resumes after an interruption, and runs on
+a Dask LocalCluster."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from agent.evaluation.campaign import (
+    aggregate_results,
+    parse_seeds,
+    plan_trials,
+    run_campaign,
+    write_comparison,
+)
+
+CONFIGS = ["config/agent.yaml", "config/campaign/normal_only.yaml"]
+
+
+def test_parse_seeds() -> None:
+    assert parse_seeds("0-3") == [0, 1, 2, 3]
+    assert parse_seeds("5, 1,3-4") == [1, 3, 4, 5]
+    for bad in ("", "4-2", "x"):
+        with pytest.raises(ValueError):
+            parse_seeds(bad)
+
+
+@pytest.fixture(scope="module")
+def campaign(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[dict]]:
+    out = tmp_path_factory.mktemp("campaign")
+    trials = plan_trials("short", [0, 1, 2, 3], CONFIGS, out)
+    first = run_campaign(trials[:3], workers=2, progress=lambda *a: None)  # "interrupted"
+    assert len(first) == 3
+    done_before = {t.dir: (t.dir / "summary.json").stat().st_mtime_ns for t in trials[:3]}
+    results = run_campaign(trials, workers=2, progress=lambda *a: None)
+    for d, mtime in done_before.items():
+        assert (d / "summary.json").stat().st_mtime_ns == mtime  # not run again
+    return out, results
+
+
+def test_small_campaign_aggregates(campaign: tuple[Path, list[dict]]) -> None:
+    out, results = campaign
+    assert len(results) == 8
+    agg = aggregate_results(results)
+    assert set(agg) == {"agent", "normal_only"}
+    a, n = agg["agent"], agg["normal_only"]
+    assert a["trials"] == n["trials"] == 4
+    # mode switching is on in one configuration only
+    assert all(len(r["mode_switches"]) == 1 for r in results if r["label"] == "agent")
+    assert all(not r["mode_switches"] for r in results if r["label"] == "normal_only")
+    assert "R1/low_battery" in a["rules"] and "R1/low_battery" not in n["rules"]
+    # the aggregate matches the trials' own numbers
+    r1 = [r["rules"]["R1"]["normal"]["robustness"] for r in results if r["label"] == "agent"]
+    assert a["rules"]["R1/normal"]["worst"] == pytest.approx(min(r1))
+    assert a["rules"]["R1/normal"]["mean_robustness"] == pytest.approx(sum(r1) / 4)
+    freq = a["rules"]["R1/normal"]["violation_frequency"]
+    assert freq == sum(v < 0 for v in r1) / 4
+    figs = write_comparison(agg, out)
+    assert all(f.stat().st_size > 1000 for f in figs)
+    assert json.loads((out / "comparison.json").read_text())["agent"]["trials"] == 4
+    assert "| R2/normal |" in (out / "comparison.md").read_text()
+
+
+def test_dask_local_cluster(tmp_path: Path) -> None:
+    distributed = pytest.importorskip("distributed")
+    trials = plan_trials("short", [5], CONFIGS[:1], tmp_path)
+    with (
+        distributed.LocalCluster(
+            n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster,
+        distributed.Client(cluster) as client,
+    ):
+        (res,) = run_campaign(trials, dask_client=client, progress=lambda *a: None)
+    assert res["label"] == "agent" and res["seed"] == 5 and res["goal_reached"]
+    assert (trials[0].dir / "summary.json").exists()

@@ -1,0 +1,183 @@
+"""The full agent in lockstep: the paper scenario end to end, the report, and faults."""
+
+import asyncio
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from agent.config import load_config
+from agent.evaluation import load_record
+from agent.evaluation.report import write_report
+from agent.groundlink import GroundLink
+from agent.rules import load_rules
+from sitl.agent_sim import fly_lockstep
+from sitl.scenario import FaultSpec as Fault
+from sitl.scenario import load_scenario, scenario_path
+
+CFG = load_config("config/agent.yaml")
+RULES = load_rules(CFG.rules_file)
+
+
+def _scenario(name: str, **changes: Any) -> Any:
+    sc = load_scenario(scenario_path(name))
+    return sc.model_copy(update=changes) if changes else sc
+
+
+def _check_flight(rec_dir: Path, switches: int = 1) -> dict[str, Any]:
+    summ = write_report(load_record(rec_dir), RULES)
+    assert summ["goal_reached"], summ
+    assert summ["hard_violations"] == 0, summ["rules"]
+    assert len(summ["mode_switches"]) == switches
+    rec = load_record(rec_dir)
+    for e in rec.events_of("replan") + rec.events_of("plan"):
+        assert e["reason"], e  # every replan says why
+    return summ
+
+
+@pytest.fixture(scope="module")
+def paper_flight(tmp_path_factory: pytest.TempPathFactory) -> tuple[Any, Path]:
+    out = tmp_path_factory.mktemp("paper")
+    run = fly_lockstep(_scenario("paper"), CFG, RULES, record_dir=out)
+    return run, out
+
+
+def test_paper_scenario_end_to_end(paper_flight: tuple[Any, Path]) -> None:
+    run, out = paper_flight
+    assert run.outcome.phase == "landed"
+    summ = _check_flight(out)
+    sw = summ["mode_switches"][0]
+    assert (sw["from"], sw["to"]) == ("normal", "low_battery")
+    assert 0 < sw["latency_s"] < 1.0  # trigger -> flying the new plan, compute charged
+    rec = load_record(out)
+    # the switch came after the battery had been below the threshold for the dwell
+    t, batt = rec.samples["t_s"], rec.samples["battery_percent"]
+    t0 = rec.meta["clock_t0_s"]
+    before = batt[(t < sw["t_s"] + t0 - CFG.modes.dwell_s) & (t > t0 + 5)]
+    assert before.min() >= CFG.modes.low_battery_percent - 1.5
+    k = t.searchsorted(sw["t_s"] + t0)
+    assert batt[k] < CFG.modes.low_battery_percent
+    # both modes' rules were judged, on the true signals
+    assert summ["signal_source"] == "truth"
+    assert set(summ["rules"]["R1"]) == {"normal", "low_battery"}
+    assert "low_battery" not in summ["rules"]["R5"]  # the preference is dropped on low battery
+    assert summ["rules"]["R1"]["low_battery"]["robustness"] > 0
+
+
+def test_report_renders_every_figure(paper_flight: tuple[Any, Path]) -> None:
+    _, out = paper_flight
+    for f in ("trajectory.png", "robustness.png", "limits.png", "report.md", "summary.json"):
+        assert (out / f).stat().st_size > 1000 or f == "summary.json"
+    md = (out / "report.md").read_text()
+    assert "![trajectory](trajectory.png)" in md and "| R4.2 |" in md
+    summ = json.loads((out / "summary.json").read_text())
+    for key in ("goal_reached", "duration_s", "mode_switches", "hard_violations", "rules"):
+        assert key in summ
+    for sw in summ["mode_switches"]:
+        assert {"t_s", "from", "to", "reason", "latency_s"} <= set(sw)
+    r1 = summ["rules"]["R1"]["normal"]
+    assert {"robustness", "worst", "violations"} <= set(r1)
+
+
+def test_camera_dropout_holds_then_resumes(tmp_path: Path) -> None:
+    sc = _scenario("short", faults=[Fault(kind="camera_dropout", start_s=9.0, duration_s=4.0)])
+    fly_lockstep(sc, CFG, RULES, record_dir=tmp_path)
+    rec = load_record(tmp_path)
+    lost, back = rec.events_of("camera_lost"), rec.events_of("camera_back")
+    assert len(lost) == 1 and len(back) == 1
+    holds = [e for e in rec.events_of("phase") if e["to_phase"] == "hold"]
+    assert any(e["reason"] == "camera lost" for e in holds)
+    _check_flight(tmp_path)
+
+
+def test_a_crashed_task_is_restarted(tmp_path: Path) -> None:
+    crashed = []
+
+    def setup(agent: Any, veh: Any) -> None:
+        def inject(task: str) -> None:
+            if task == "perception" and not crashed and agent.world.frames > 10:
+                crashed.append(task)
+                raise RuntimeError("injected segmenter crash")
+
+        agent.fault_injector = inject
+
+    fly_lockstep(_scenario("short"), CFG, RULES, record_dir=tmp_path, setup=setup)
+    rec = load_record(tmp_path)
+    (fail,) = rec.events_of("task_failed")
+    assert fail["task"] == "perception" and "injected" in fail["error"]
+    _check_flight(tmp_path)
+
+
+def test_noisy_battery_switches_once(tmp_path: Path) -> None:
+    sc = _scenario("short")
+    sc = sc.model_copy(update={"battery": sc.battery.model_copy(update={"noise_percent": 1.5})})
+    fly_lockstep(sc, CFG, RULES, record_dir=tmp_path)
+    _check_flight(tmp_path, switches=1)
+    assert len(load_record(tmp_path).events_of("mode_trigger")) == 1
+
+
+def test_telemetry_link_loss_ends_in_hold(tmp_path: Path) -> None:
+    """3 s without telemetry: the agent stops commanding and the vehicle holds (PX4's
+    offboard-loss failsafe or the agent's own stale guard); it never flies blind."""
+    sc = _scenario("short", faults=[Fault(kind="link_loss", start_s=14.0, duration_s=3.0)])
+    modes: list[str] = []
+
+    def setup(agent: Any, veh: Any) -> None:
+        orig = agent.pilot.safe_hold
+
+        async def spy(reason: str) -> None:
+            await orig(reason)
+            modes.append(veh.sim.mode.name)
+
+        agent.pilot.safe_hold = spy
+
+    run = fly_lockstep(sc, CFG, RULES, record_dir=tmp_path, setup=setup)
+    assert run.outcome.phase == "failed"
+    assert "stale" in run.outcome.reason or "PX4" in run.outcome.reason
+    rec = load_record(tmp_path)
+    assert rec.events_of("phase")[-1]["to_phase"] == "failed"
+    assert modes and all(m in ("HOLD", "LAND") for m in modes)
+
+
+def test_cancelled_mid_flight_ends_in_hold(tmp_path: Path) -> None:
+    """What SIGTERM does to `safenav run`: the run is cancelled; the vehicle holds."""
+    seen: dict[str, Any] = {}
+
+    def setup(agent: Any, veh: Any) -> None:
+        async def stopper() -> None:
+            while agent.phase != "fly" or agent.clock.now() < 12:
+                await asyncio.sleep(0.1)
+            seen["task"].cancel()
+
+        loop = asyncio.get_running_loop()
+        seen["task"] = asyncio.current_task()
+        seen["veh"] = veh
+        loop.create_task(stopper())
+
+    with pytest.raises(asyncio.CancelledError):
+        fly_lockstep(_scenario("short"), CFG, RULES, record_dir=tmp_path, setup=setup)
+    sim = seen["veh"].sim
+    assert sim.mode.name == "HOLD" and sim.armed
+    assert math.hypot(*sim.state.vel_ned_m_s[:2]) < 1.5  # braking, not flying on
+    rec = load_record(tmp_path)  # the record was closed cleanly
+    assert not rec.truncated and rec.events[-1]["kind"] == "end"
+
+
+def test_broker_down_never_affects_flight(tmp_path: Path) -> None:
+    from pydantic import SecretStr
+
+    from sitl.realtime import free_tcp_port
+
+    mq = CFG.mqtt.model_copy(
+        update={"enabled": True, "port": free_tcp_port(), "command_token": SecretStr("t")}
+    )
+
+    def setup(agent: Any, veh: Any) -> None:
+        agent.groundlink = GroundLink(
+            mq, "uav", tuple(RULES.modes), agent.apply_command, agent.clock.now
+        )
+
+    fly_lockstep(_scenario("short"), CFG, RULES, record_dir=tmp_path, setup=setup)
+    _check_flight(tmp_path)
