@@ -268,6 +268,18 @@ def bench_plan(
     _echo_result(res, json_out)
 
 
+@bench_app.command("runtime")
+def bench_runtime(
+    seeds: Annotated[int, typer.Option(help="lockstep paper flights")] = 5,
+    realtime: Annotated[bool, typer.Option(help="also one real-time flight via MAVSDK")] = True,
+    json_out: Annotated[bool, typer.Option("--json", help="print JSON")] = False,
+) -> None:
+    """Mode-switch latency, recorder overhead, report time, campaign throughput."""
+    from bench import runtime
+
+    _echo_result(runtime.run(seeds, realtime), json_out)
+
+
 @bench_app.command("flight")
 def bench_flight(
     json_out: Annotated[bool, typer.Option("--json", help="print JSON instead of a table")] = False,

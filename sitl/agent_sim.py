@@ -116,11 +116,7 @@ async def fly_agent(
     if setup is not None:
         setup(agent, veh)
     async with agent:
-        outcome = await agent.run()
-        # let PX4 finish landing before the vehicle goes away
-        t_end = asyncio.get_running_loop().time() + 30
-        while sim.armed and asyncio.get_running_loop().time() < t_end:
-            await asyncio.sleep(0.5)
+        outcome = await agent.run()  # the mission waits until PX4 has landed and disarmed
     return outcome, agent
 
 

@@ -52,6 +52,7 @@ class RunMetrics:
     duration_s: float = 0.0
     path_length_m: float = 0.0
     final_cost: float = math.nan
+    in_buffer_m: float = math.nan
     replans: int = 0
     mode_switches: list[dict[str, Any]] = field(default_factory=list)
     hard_violations: int = 0
@@ -159,8 +160,12 @@ def flight_metrics(
     rules: RuleSet,
     signal_names: Sequence[str],
     t0_s: float = 0.0,
+    cost_map: tuple[np.ndarray, float, tuple[float, float]] | None = None,
 ) -> RunMetrics:
-    """`t0_s`: the agent clock at start; mode-switch times are reported from it."""
+    """`t0_s`: the agent clock at start; mode-switch times are reported from it.
+    `cost_map` (cost per metre, resolution, origin north/east): the final cost is the line
+    integral of it along the flown track over the cells outside the buffer, and
+    `in_buffer_m` the length flown inside the final map's (planning) buffer."""
     out = RunMetrics()
     t = samples.get("t_s", np.zeros(0))
     if len(t) == 0:
@@ -171,7 +176,17 @@ def flight_metrics(
     out.duration_s = float(t[-1] - t[0])
     prefix = "true_" if source == "truth" else ""
     ne = np.stack([samples[f"{prefix}north_m"], samples[f"{prefix}east_m"]], axis=1)
-    out.path_length_m = float(np.linalg.norm(np.diff(ne, axis=0), axis=1).sum())
+    seg_len = np.linalg.norm(np.diff(ne, axis=0), axis=1)
+    out.path_length_m = float(seg_len.sum())
+    if cost_map is not None and len(ne) > 1:
+        cost, res, (o_n, o_e) = cost_map
+        mid = (ne[1:] + ne[:-1]) / 2
+        i = np.clip(((mid[:, 0] - o_n) / res).astype(int), 0, cost.shape[0] - 1)
+        j = np.clip(((mid[:, 1] - o_e) / res).astype(int), 0, cost.shape[1] - 1)
+        c = cost[i, j].astype(float)
+        lethal = ~np.isfinite(c)
+        out.final_cost = float((np.where(lethal, 0.0, c) * seg_len).sum())
+        out.in_buffer_m = float(seg_len[lethal].sum())
     for m, a, b in mode_segments(np.asarray(samples["mode"])):
         mode = rules.modes[m]
         for s in (*mode.specs, *mode.soft):

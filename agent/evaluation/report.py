@@ -65,6 +65,8 @@ def summary(rec: Record, metrics: RunMetrics) -> dict[str, Any]:
             "rules": rules,
             "signal_source": metrics.signal_source,
             "path_length_m": metrics.path_length_m,
+            "final_cost": metrics.final_cost,
+            "in_buffer_m": metrics.in_buffer_m,
             "replans": metrics.replans,
             "belief_error": metrics.belief_error,
             "samples": len(rec),
@@ -231,7 +233,7 @@ def markdown(rec: Record, metrics: RunMetrics, figures: list[Path]) -> str:
         f"# Flight report: {rec.meta.get('scenario') or rec.meta.get('vehicle_id', '')}",
         "",
         f"- goal reached: **{m.goal_reached}**; duration {m.duration_s:.1f} s; "
-        f"path {m.path_length_m:.1f} m; replans {m.replans}",
+        f"path {m.path_length_m:.1f} m; final cost {m.final_cost:.1f}; replans {m.replans}",
         f"- hard-rule violations in the flown trace: **{m.hard_violations}** "
         f"(signals from the {m.signal_source})",
     ]
@@ -273,7 +275,11 @@ def write_report(rec: Record, rules: RuleSet, out: Path | None = None) -> dict[s
     out = out or rec.path
     out.mkdir(parents=True, exist_ok=True)
     t0 = float(rec.meta.get("clock_t0_s") or 0.0)
-    metrics = flight_metrics(rec.samples, rec.events, rec.dt, rules, SIGNALS, t0)
+    cmap = None
+    if rec.costmaps:
+        z = np.load(rec.costmaps[-1])
+        cmap = (z["cost"], float(z["resolution_m"]), tuple(float(v) for v in z["origin_ne_m"]))
+    metrics = flight_metrics(rec.samples, rec.events, rec.dt, rules, SIGNALS, t0, cmap)  # type: ignore[arg-type]
     summ = summary(rec, metrics)
     figs: list[Path] = []
     if len(rec) > 2:

@@ -83,11 +83,13 @@ def _mutations() -> st.SearchStrategy[bytes]:
 @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
 @given(_mutations())
 def test_malformed_or_unauthorised_commands_are_rejected(payload: bytes) -> None:
-    try:
+    applied: list[Command] = []
+    cfg = MqttConfig(command_token=SecretStr(TOKEN))
+    link = GroundLink(cfg, "uav", MODES, applied.append, lambda: 0.0)
+    assert link.handle(payload) is None
+    assert applied == [] and link.rejected == 1 and link.accepted == 0  # nothing changed
+    with pytest.raises(CommandRejected):
         parse_command(payload, TOKEN, MODES)
-    except CommandRejected:
-        return
-    raise AssertionError(f"accepted a mutated payload: {payload!r}")
 
 
 def test_commands_are_disabled_without_a_token() -> None:
