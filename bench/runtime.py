@@ -26,7 +26,22 @@ def recorder_overhead(samples: int = 100_000, columns: int = 45) -> dict[str, fl
             rec.sample(row[0], row)
         dt = time.perf_counter() - t0
         rec.close()
-    return {"recorder_us_per_sample": dt / samples * 1e6, "recorder_columns": columns}
+        # reference: one flushed JSON line per sample (what a logging-based recorder does)
+        import json
+
+        with open(Path(d) / "ref.jsonl", "w") as f:
+            t1 = time.perf_counter()
+            for k in range(samples):
+                row[0] = k * 0.1
+                f.write(json.dumps(dict(zip(cols, row, strict=True))) + "\n")
+                f.flush()
+            ref = time.perf_counter() - t1
+    return {
+        "recorder_us_per_sample": dt / samples * 1e6,
+        "jsonl_us_per_sample": ref / samples * 1e6,
+        "recorder_speedup_vs_jsonl": ref / dt,
+        "recorder_columns": columns,
+    }
 
 
 def switch_latency_lockstep(seeds: list[int], scenario: str = "paper") -> dict[str, Any]:
