@@ -261,6 +261,8 @@ def bench_plan(
                 "median": res["median"],
                 "worst": res["worst"],
                 "repairs_valid": res["repairs_valid"],
+                "mode_repairs_valid": res["mode_repairs_valid"],
+                "mode_repairs_faster_than_skimage": res["mode_repairs_faster_than_skimage"],
             }
     else:
         rf = tuple(float(v) for v in repair_from.split(",")) if repair_from else None

@@ -32,6 +32,18 @@ def random_map(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Terrain costs 1-6 per metre (smooth patches), discs of obstacles inflated by the
     clearance until the lethal share is in `lethal_range`. Returns (cost, obstacle mask)."""
+    cost, obs, _ = random_world(seed, size_m, res, clearance_m, lethal_range)
+    return cost, obs
+
+
+def random_world(
+    seed: int,
+    size_m: float = 100.0,
+    res: float = 0.25,
+    clearance_m: float = 1.0,
+    lethal_range: tuple[float, float] = (0.20, 0.35),
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`random_map` plus the terrain cost under the buffer (for re-inflating it)."""
     rng = np.random.default_rng(seed)
     n = int(round(size_m / res))
     terr = cv2.GaussianBlur(rng.random((n, n)).astype(np.float32), (0, 0), 10)
@@ -47,7 +59,7 @@ def random_map(
             break
     cost = terr.astype(np.float32)
     cost[lethal] = np.inf
-    return cost, obs.astype(bool)
+    return cost, obs.astype(bool), terr.astype(np.float32)
 
 
 def _clear(cost: np.ndarray, p: tuple[float, float], res: float) -> None:
@@ -75,7 +87,7 @@ def one_map(seed: int, budget_s: float) -> dict[str, Any]:
     res = 0.25
     start, goal = (5.0, 5.0), (95.0, 95.0)
     for attempt in range(20):  # maps where start and goal are connected
-        cost, _ = random_map(seed * 100 + attempt)
+        cost, obs, terrain = random_world(seed * 100 + attempt)
         _clear(cost, start, res)
         _clear(cost, goal, res)
         pr = Problem(cost, res, 0.0, 0.0, start, goal)
@@ -120,6 +132,22 @@ def one_map(seed: int, budget_s: float) -> dict[str, Any]:
     except NoPath:  # the new obstacle cut the map in two: nothing to repair to
         opt2 = math.inf
     t_sk2, _ = skimage_replan(pr2)
+    # a mode switch: the buffer grows from 1 m to 2 m around the same obstacles
+    c3 = terrain.copy()
+    c3[distance_to_obstacles(obs, res) < 2.0] = np.inf
+    c3[~np.isfinite(c2)] = np.inf  # the new obstacle stays
+    _clear(c3, start, res)
+    _clear(c3, goal, res)
+    pr3 = Problem(c3, res, 0.0, 0.0, start, goal)
+    changed = np.argwhere(c3 != c2)
+    (a0, b0), (a1, b1) = changed.min(axis=0), changed.max(axis=0) + 1
+    t_mode = rr.update_costs(pr3, (int(a0), int(a1), int(b0), int(b1)))
+    rep3 = rr.path()
+    try:
+        opt3 = path_cost(pr3, GridPlanner(16).solve(pr3))
+    except NoPath:
+        opt3 = math.inf
+    t_sk3 = math.inf if math.isinf(opt3) else skimage_replan(pr3)[0]
     return {
         "seed": seed,
         "lethal_share": float(np.mean(~np.isfinite(cost))),
@@ -136,6 +164,13 @@ def one_map(seed: int, budget_s: float) -> dict[str, Any]:
         if rep is not None and math.isfinite(opt2)
         else math.inf,
         "skimage_replan_ms": t_sk2 * 1000,
+        "mode_switch_cells": int(len(changed)),
+        "mode_repair_ms": t_mode * 1000,
+        "mode_repair_valid": rep3 is not None and math.isfinite(path_cost(pr3, rep3)),
+        "mode_repair_cost_ratio": (path_cost(pr3, rep3) / opt3)
+        if rep3 is not None and math.isfinite(opt3)
+        else math.inf,
+        "skimage_mode_replan_ms": t_sk3 * 1000,
     }
 
 
@@ -161,6 +196,10 @@ def campaign(maps: int = 20, budget_s: float = 0.25) -> dict[str, Any]:
         "skimage_replan_ms",
         "skimage_cost_ratio",
         "grid16_ms",
+        "mode_switch_cells",
+        "mode_repair_ms",
+        "mode_repair_cost_ratio",
+        "skimage_mode_replan_ms",
     )
     return {
         "maps": maps,
@@ -170,6 +209,10 @@ def campaign(maps: int = 20, budget_s: float = 0.25) -> dict[str, Any]:
         "median": {k: stat(k, statistics.median) for k in keys},
         "worst": {k: stat(k, max) for k in keys},
         "repairs_valid": sum(r["repair_valid"] for r in rows),
+        "mode_repairs_valid": sum(r["mode_repair_valid"] for r in rows),
+        "mode_repairs_faster_than_skimage": sum(
+            r["mode_repair_ms"] < r["skimage_mode_replan_ms"] for r in rows
+        ),
     }
 
 
