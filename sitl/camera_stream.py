@@ -11,23 +11,11 @@ from collections.abc import Callable
 import numpy as np
 
 from agent.config import CameraConfig
-from agent.mapping.camera_model import Intrinsics, Mount, Pose
+from agent.mapping.camera_model import Pose
+from agent.world_model import camera_model
 
 from .render import render
 from .world import Scene
-
-
-def camera_model(cfg: CameraConfig) -> tuple[Intrinsics, Mount]:
-    """The agent's own camera settings: the simulator renders what the agent expects."""
-    intr = Intrinsics(
-        cfg.width_px,
-        cfg.height_px,
-        cfg.fx_px,
-        cfg.fy_px,
-        cfg.cx_px if cfg.cx_px is not None else cfg.width_px / 2,
-        cfg.cy_px if cfg.cy_px is not None else cfg.height_px / 2,
-    )
-    return intr, Mount(cfg.pitch_deg, cfg.forward_m, cfg.right_m, cfg.down_m)
 
 
 class SimCamera:

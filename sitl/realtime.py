@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import asyncio
 import socket
+import subprocess
 from pathlib import Path
 
 from agent.config import AgentConfig
@@ -22,18 +23,11 @@ def free_tcp_port() -> int:
         return int(s.getsockname()[1])
 
 
-def fly_realtime(
-    sc: Scenario,
-    cfg: AgentConfig,
-    rules: RuleSet,
-    record_dir: Path,
-    scenario_arg: str,
-    seed: int | None = None,
-    config_file: str = "config/agent.yaml",
-) -> Outcome:
-    """`scenario_arg` is what `python -m sitl run --scenario` takes (a name or a file)."""
-    from agent.service import run_agent
-
+def spawn_sim(
+    scenario_arg: str, config_file: str = "config/agent.yaml"
+) -> tuple[subprocess.Popen[str], int, int]:
+    """`python -m sitl run` (simulated PX4 + MJPEG camera) on free ports: (process, the
+    UDP port MAVSDK must listen on, the camera's HTTP port)."""
     p_in, p_out, p_cam = free_udp_port(), free_udp_port(), free_tcp_port()
     proc = spawn_sitl(
         "run",
@@ -49,6 +43,22 @@ def fly_realtime(
         str(p_cam),
         quiet=True,
     )
+    return proc, p_out, p_cam
+
+
+def fly_realtime(
+    sc: Scenario,
+    cfg: AgentConfig,
+    rules: RuleSet,
+    record_dir: Path,
+    scenario_arg: str,
+    seed: int | None = None,
+    config_file: str = "config/agent.yaml",
+) -> Outcome:
+    """`scenario_arg` is what `python -m sitl run --scenario` takes (a name or a file)."""
+    from agent.service import run_agent
+
+    proc, p_out, p_cam = spawn_sim(scenario_arg, config_file)
     try:
         run_cfg = cfg.model_copy(
             update={
@@ -66,5 +76,5 @@ def fly_realtime(
         proc.terminate()
         try:
             proc.wait(10)
-        except Exception:
+        except subprocess.TimeoutExpired:
             proc.kill()

@@ -101,3 +101,22 @@ def path_cost(problem: Problem, path: np.ndarray) -> float:
     return float(
         sum(motion_cost(problem, tuple(path[k]), tuple(path[k + 1])) for k in range(len(path) - 1))
     )
+
+
+def crop(problem: Problem, points: np.ndarray, margin_m: float) -> Problem:
+    """The problem cut to the box around `points` plus `margin_m` (start and goal kept)."""
+    r = problem.resolution_m
+    lo, hi = points.min(axis=0) - margin_m, points.max(axis=0) + margin_m
+    rows, cols = problem.cost.shape
+    i0 = max(0, int(math.floor((lo[0] - problem.origin_n_m) / r)))
+    i1 = min(rows, int(math.ceil((hi[0] - problem.origin_n_m) / r)) + 1)
+    j0 = max(0, int(math.floor((lo[1] - problem.origin_e_m) / r)))
+    j1 = min(cols, int(math.ceil((hi[1] - problem.origin_e_m) / r)) + 1)
+    return Problem(
+        problem.cost[i0:i1, j0:j1],
+        r,
+        problem.origin_n_m + i0 * r,
+        problem.origin_e_m + j0 * r,
+        problem.start_ne_m,
+        problem.goal_ne_m,
+    )

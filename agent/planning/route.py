@@ -21,7 +21,7 @@ from scipy import ndimage
 from ..rules import ModeRules
 from ..signals import MapView, signals_along
 from .grid_planner import GridPlanner
-from .problem import Problem, StartInLethal
+from .problem import Problem, StartInLethal, crop
 from .screening import Screener, ScreeningResult
 from .trajectory import Trajectory, parameterise, stops_at_signs
 
@@ -80,24 +80,6 @@ def out_of_buffer(sig: dict[str, np.ndarray], clearance_m: float) -> dict[str, n
     out = np.flatnonzero(sig["dist_o_m"] >= clearance_m)
     k = int(out[0]) if len(out) else len(sig["dist_o_m"]) - 1
     return {name: v[k:] for name, v in sig.items()}
-
-
-def crop(problem: Problem, points: np.ndarray, margin_m: float) -> Problem:
-    r = problem.resolution_m
-    lo, hi = points.min(axis=0) - margin_m, points.max(axis=0) + margin_m
-    rows, cols = problem.cost.shape
-    i0 = max(0, int(math.floor((lo[0] - problem.origin_n_m) / r)))
-    i1 = min(rows, int(math.ceil((hi[0] - problem.origin_n_m) / r)) + 1)
-    j0 = max(0, int(math.floor((lo[1] - problem.origin_e_m) / r)))
-    j1 = min(cols, int(math.ceil((hi[1] - problem.origin_e_m) / r)) + 1)
-    return Problem(
-        problem.cost[i0:i1, j0:j1],
-        r,
-        problem.origin_n_m + i0 * r,
-        problem.origin_e_m + j0 * r,
-        problem.start_ne_m,
-        problem.goal_ne_m,
-    )
 
 
 def nearest_free(problem: Problem, max_m: float) -> tuple[float, float] | None:

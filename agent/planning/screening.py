@@ -20,7 +20,7 @@ import numpy as np
 from ..rules import Spec
 from ..stl import Violation, robustness, violations
 from .grid_planner import GridPlanner, shortcut
-from .problem import PlanningError, Problem, path_cost
+from .problem import PlanningError, Problem, crop, path_cost
 from .trajectory import Trajectory
 
 
@@ -190,19 +190,12 @@ def _segments_near(path: np.ndarray, spots: np.ndarray) -> np.ndarray:
 
 
 def _cropped(problem: Problem, a: np.ndarray, b: np.ndarray, margin_m: float) -> Problem:
-    r = problem.resolution_m
-    lo = np.minimum(a, b) - margin_m
-    hi = np.maximum(a, b) + margin_m
-    rows, cols = problem.cost.shape
-    i0 = max(0, int(math.floor((lo[0] - problem.origin_n_m) / r)))
-    i1 = min(rows, int(math.ceil((hi[0] - problem.origin_n_m) / r)) + 1)
-    j0 = max(0, int(math.floor((lo[1] - problem.origin_e_m) / r)))
-    j1 = min(cols, int(math.ceil((hi[1] - problem.origin_e_m) / r)) + 1)
+    sub = crop(problem, np.array([a, b], float), margin_m)
     return Problem(
-        problem.cost[i0:i1, j0:j1],
-        r,
-        problem.origin_n_m + i0 * r,
-        problem.origin_e_m + j0 * r,
+        sub.cost,
+        sub.resolution_m,
+        sub.origin_n_m,
+        sub.origin_e_m,
         (float(a[0]), float(a[1])),
         (float(b[0]), float(b[1])),
     )

@@ -16,8 +16,7 @@ from agent.config import load_config
 from agent.evaluation import load_record
 from agent.evaluation.report import write_report
 from agent.rules import load_rules
-from sitl.processes import free_udp_port, spawn_sitl
-from sitl.realtime import fly_realtime, free_tcp_port
+from sitl.realtime import fly_realtime, spawn_sim
 from sitl.scenario import load_scenario, scenario_path
 
 CFG = load_config("config/agent.yaml")
@@ -41,19 +40,7 @@ def test_sigterm_mid_flight_holds_and_notifies(tmp_path: Path) -> None:
     notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     notify.bind(sock_path)
     notify.settimeout(0.2)
-    p_in, p_out, p_cam = free_udp_port(), free_udp_port(), free_tcp_port()
-    sim = spawn_sitl(
-        "run",
-        "--scenario",
-        "short",
-        "--listen",
-        f"127.0.0.1:{p_in}",
-        "--send-to",
-        f"127.0.0.1:{p_out}",
-        "--camera-port",
-        str(p_cam),
-        quiet=True,
-    )
+    sim, p_out, p_cam = spawn_sim("short")
     env = {
         **os.environ,
         "NOTIFY_SOCKET": sock_path,
