@@ -130,6 +130,35 @@ class Shield:
         self.limits = limits
 
 
+def clearance_guard(
+    sp: VelocitySetpoint,
+    dist_m: float,
+    grad_ne: tuple[float, float],
+    clearance_m: float,
+    margin_m: float = 0.15,
+) -> tuple[VelocitySetpoint, bool]:
+    """Remove the part of the horizontal velocity that closes on the nearest obstacle once
+    the vehicle is within `clearance_m + margin_m` of it (`grad_ne`: the gradient of the
+    distance field, pointing away from the obstacle). Motion along or away from it is kept,
+    so the vehicle can still leave. Returns the setpoint and whether it was changed."""
+    if not math.isfinite(dist_m) or dist_m >= clearance_m + margin_m:
+        return sp, False
+    gn, ge = grad_ne
+    norm = math.hypot(gn, ge)
+    if norm < 1e-9:
+        return sp, False
+    gn, ge = gn / norm, ge / norm
+    closing = -(sp.north_m_s * gn + sp.east_m_s * ge)  # speed towards the obstacle
+    if closing <= 0:
+        return sp, False
+    return (
+        VelocitySetpoint(
+            sp.north_m_s + closing * gn, sp.east_m_s + closing * ge, sp.down_m_s, sp.yaw_deg
+        ),
+        True,
+    )
+
+
 @dataclass(frozen=True)
 class StaleGuard:
     """Ages beyond which the agent commands hold itself (MAVSDK would otherwise resend the

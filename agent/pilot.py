@@ -14,6 +14,7 @@ from __future__ import annotations
 import asyncio
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -79,6 +80,7 @@ class Pilot:
         self.landing = False
         self.traj: Trajectory | None = None
         self.hold_ne_m: tuple[float, float] | None = None
+        self.setpoint_guard: Callable[[Estimate, VelocitySetpoint], VelocitySetpoint] | None = None
         self.traj_t0 = 0.0
         self._interrupted = False
         self._tasks: list[asyncio.Task[Any]] = []
@@ -245,7 +247,11 @@ class Pilot:
                 raise StaleHold(reason)
 
     async def _send(self, sp: VelocitySetpoint) -> None:
-        """Shield, send, feed the watchdog, and record the interval since the last send."""
+        """Guard, shield, send, feed the watchdog, and record the interval since the last
+        send. `setpoint_guard` (set by the runtime: the clearance guard on its map) sees the
+        setpoint before the shield."""
+        if self.setpoint_guard is not None and self.estimator.ready:
+            sp = self.setpoint_guard(self.estimate(), sp)
         sp, notes = self.shield.apply(sp, 1.0 / self.cfg.rate_hz)
         for n in notes:
             log.debug("shield", change=n)

@@ -36,7 +36,7 @@ import numpy as np
 
 from .clock import Clock, LoopClock
 from .config import AgentConfig
-from .control import Shield, ShieldLimits
+from .control import Shield, ShieldLimits, clearance_guard
 from .evaluation.record import STATUS_CODES, Recorder
 from .link import Vehicle, VehicleError
 from .logs import get_logger
@@ -150,6 +150,8 @@ class Agent:
                 rate_hz=cfg.rates.control_hz, health_timeout_s=cfg.vehicle.health_timeout_s
             ),
         )
+        self.pilot.setpoint_guard = self._clearance_guard
+        self.guard_events = 0
         self.outcome = Outcome()
         self.phase = "connect"
         self.route: Route | None = None
@@ -191,6 +193,12 @@ class Agent:
         if self.recorder is not None:
             self._finish_monitors()
             self.recorder.costmap("end", **self.world.snapshot())
+            self.recorder.event(
+                self.clock.now(),
+                "shield",
+                changes=dict(self.shield.events),
+                clearance_guard=self.guard_events,
+            )
             self.recorder.event(self.clock.now(), "end", phase=self.phase)
             self.recorder.close()
         with contextlib.suppress(Exception):
@@ -743,6 +751,23 @@ class Agent:
                 self.reasons.append(f"the rest of the route would violate {s.rule_id} ({rho:.2f})")
                 self.interrupt.set()
                 return
+
+    def _clearance_guard(self, est: Any, sp: Any) -> Any:
+        """The obstacle buffer of the rules in force, enforced on every setpoint (the
+        planner keeps a larger one, so in normal flight this never acts)."""
+        n, e = est.pos_ned_m[0], est.pos_ned_m[1]
+        cm = self.world.cmap
+        h = cm.spec.resolution_m
+        d = cm.dist_o_at(np.array([n, n + h, n - h, n, n]), np.array([e, e, e, e + h, e - h]))
+        grad = ((d[1] - d[2]) / (2 * h), (d[3] - d[4]) / (2 * h))
+        out, changed = clearance_guard(
+            sp, float(d[0]), grad, self.rules.modes[self.mode_name].clearance_m
+        )
+        if changed:
+            self.guard_events += 1
+            if self.guard_events == 1 or self.guard_events % 100 == 0:
+                log.warning("clearance guard", dist_o_m=float(d[0]), events=self.guard_events)
+        return out
 
     # -- telemetry side tasks --------------------------------------------------------------
     async def _battery(self) -> None:

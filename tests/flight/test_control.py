@@ -102,3 +102,19 @@ def test_tracker_feed_forward_and_altitude_hold():
 def test_bad_path_is_refused():
     with pytest.raises(ValueError, match="non-finite"):
         parameterise(np.array([[0, 0], [np.nan, 1]]), 1.0, 0.5, -5)
+
+
+def test_clearance_guard_removes_only_the_closing_motion() -> None:
+    from agent.control import clearance_guard
+    from agent.link import VelocitySetpoint
+
+    # obstacle to the north: the distance grows southwards (gradient points south)
+    grad = (-1.0, 0.0)
+    sp = VelocitySetpoint(1.0, 0.5, 0.1, 30.0)
+    out, changed = clearance_guard(sp, 1.05, grad, 1.0)
+    assert changed and abs(out.north_m_s) < 1e-12 and out.east_m_s == 0.5
+    assert out.down_m_s == 0.1 and out.yaw_deg == 30.0
+    away = VelocitySetpoint(-1.0, 0.2, 0.0, 0.0)
+    assert clearance_guard(away, 0.8, grad, 1.0) == (away, False)  # leaving is allowed
+    assert clearance_guard(sp, 2.0, grad, 1.0) == (sp, False)  # far enough: untouched
+    assert clearance_guard(sp, float("inf"), grad, 1.0) == (sp, False)
