@@ -87,6 +87,19 @@ class Shield:
     limits: ShieldLimits
     last: VelocitySetpoint = field(default_factory=VelocitySetpoint.zero)
     events: dict[str, int] = field(default_factory=dict)
+    trim_m_s: float = 0.0  # speed governor: how far the cap is lowered (>= 0)
+    governor_gain_per_s: float = 8.0
+    governor_target: float = 0.95  # of the cap: the ground speed the governor holds to
+
+    def govern(self, ground_speed_m_s: float, dt_s: float) -> None:
+        """Speed governor with integral action: when the measured ground speed exceeds the
+        cap (wind, gusts the velocity loop does not reject), lower the cap on commands
+        until it does not; recover when it is below. Never raises the cap."""
+        if not math.isfinite(ground_speed_m_s):
+            return
+        cap = self.limits.max_horizontal_m_s
+        excess = ground_speed_m_s - self.governor_target * cap
+        self.trim_m_s = min(cap, max(0.0, self.trim_m_s + self.governor_gain_per_s * dt_s * excess))
 
     def _note(self, what: str) -> None:
         self.events[what] = self.events.get(what, 0) + 1
@@ -101,7 +114,7 @@ class Shield:
             sp = VelocitySetpoint.zero(self.last.yaw_deg)
         vn, ve, vd = sp.north_m_s, sp.east_m_s, sp.down_m_s
         h = math.hypot(vn, ve)
-        cap = self.limits.max_horizontal_m_s
+        cap = self.limits.max_horizontal_m_s - self.trim_m_s
         if h > cap:
             self._note("speed")
             notes.append(f"horizontal speed {h:.2f} m/s clamped to {cap:.2f}")

@@ -214,6 +214,7 @@ class Pilot:
         period = 1.0 / self.cfg.rate_hz
         next_t = self.clock.now()
         settle_deadline = t0 + traj.duration_s + self.cfg.settle_timeout_s
+        stop_at: tuple[float, float] | None = None
         while True:
             if self._took is not None:
                 raise self._took
@@ -225,7 +226,19 @@ class Pilot:
                 done.set()
                 return
             t_rel = now - t0
-            await self._send(track(traj, t_rel, est, self.cfg.gains, self.yaw_deg))
+            if any(a <= t_rel < b for a, b in traj.stops):
+                # a full stop (stop sign): once at rest, hold where the vehicle came to rest
+                # instead of pulling it back to the exact stop point (that pull-back is
+                # motion, and "stopped" means no motion)
+                if stop_at is None and est.speed_m_s < 0.15:
+                    stop_at = (est.pos_ned_m[0], est.pos_ned_m[1])
+            else:
+                stop_at = None
+            if stop_at is not None:
+                sp = hold_position(*stop_at, traj.down_m, est, self.cfg.gains, self.yaw_deg)
+            else:
+                sp = track(traj, t_rel, est, self.cfg.gains, self.yaw_deg)
+            await self._send(sp)
             if t_rel >= traj.duration_s:
                 off = float(np.linalg.norm(traj.end_ne_m - np.array(est.pos_ned_m[:2])))
                 if off <= self.cfg.arrive_tolerance_m and est.speed_m_s < 0.3:
@@ -250,8 +263,12 @@ class Pilot:
         """Guard, shield, send, feed the watchdog, and record the interval since the last
         send. `setpoint_guard` (set by the runtime: the clearance guard on its map) sees the
         setpoint before the shield."""
-        if self.setpoint_guard is not None and self.estimator.ready:
-            sp = self.setpoint_guard(self.estimate(), sp)
+        if self.estimator.ready:
+            est = self.estimate()
+            if self.commanding:
+                self.shield.govern(est.speed_m_s, 1.0 / self.cfg.rate_hz)
+            if self.setpoint_guard is not None:
+                sp = self.setpoint_guard(est, sp)
         sp, notes = self.shield.apply(sp, 1.0 / self.cfg.rate_hz)
         for n in notes:
             log.debug("shield", change=n)

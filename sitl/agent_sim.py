@@ -59,7 +59,7 @@ class SimRun:
 def _true_state(sim: SimPX4) -> Callable[[], tuple[float, float, float, float, float, float]]:
     def f() -> tuple[float, float, float, float, float, float]:
         n, e, d = sim.state.pos_ned_m
-        vn, ve, vd = sim.state.vel_ned_m_s
+        vn, ve, vd = sim.state.ground_vel_ned_m_s
         return (n, e, d, vn, ve, vd)
 
     return f
@@ -71,6 +71,21 @@ def _sim_pose(sim: SimPX4) -> Callable[[], Pose]:
         return Pose(n, e, d, sim.state.yaw_rad)
 
     return f
+
+
+def fit_map(cfg: AgentConfig, sc: Scenario, margin_m: float = 10.0) -> AgentConfig:
+    """The agent's map covering the scenario's world plus a margin (a sim run flies where
+    the scenario is; on a real vehicle the operator sizes `map` for the mission)."""
+    (hn, he), (on, oe) = sc.world.size_ne_m, sc.world.origin_ne_m
+    size = max(hn, he) + 2 * margin_m
+    m = cfg.map.model_copy(
+        update={
+            "size_m": size,
+            "origin_north_m": on + hn / 2 - size / 2,
+            "origin_east_m": oe + he / 2 - size / 2,
+        }
+    )
+    return cfg.model_copy(update={"map": m})
 
 
 async def fly_agent(
@@ -85,6 +100,7 @@ async def fly_agent(
 ) -> tuple[Outcome, Agent]:
     """One flight in the running (lockstep) loop with the in-process vehicle."""
     scene = Scene(sc, seed=seed)
+    cfg = fit_map(cfg, sc)
     veh = InProcessVehicle(vehicle_params(sc, seed))
     await veh.connect()
     assert veh.sim is not None

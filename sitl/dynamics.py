@@ -27,6 +27,13 @@ class State:
     pos_ned_m: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])
     vel_ned_m_s: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])
     yaw_rad: float = 0.0
+    disturbance_ned_m_s: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])
+
+    @property
+    def ground_vel_ned_m_s(self) -> Vec3:
+        """What the vehicle really moves at over the ground (and what PX4's estimator,
+        fed by GNSS, reports): the controlled velocity plus the wind's disturbance."""
+        return [v + d for v, d in zip(self.vel_ned_m_s, self.disturbance_ned_m_s, strict=True)]
 
 
 def step(
@@ -41,6 +48,7 @@ def step(
     """Advance the state by dt towards the commanded velocity."""
     if on_ground:
         s.vel_ned_m_s = [0.0, 0.0, 0.0]
+        s.disturbance_ned_m_s = [0.0, 0.0, 0.0]
         s.pos_ned_m[2] = 0.0
         return
     target = list(cmd_vel_ned)
@@ -48,6 +56,7 @@ def step(
         target[2] += p.vertical_drift_m_s
     gust = p.gust_m_s * math.sin(2 * math.pi * t_s / p.gust_period_s) if p.gust_m_s else 0.0
     dist = [p.wind_north_m_s * 0.15 + gust, p.wind_east_m_s * 0.15 + 0.5 * gust, 0.0]
+    s.disturbance_ned_m_s = dist
     acc = [(target[i] - s.vel_ned_m_s[i]) / p.tau_s for i in range(3)]
     norm = math.sqrt(sum(a * a for a in acc))
     if norm > p.max_accel_m_s2:

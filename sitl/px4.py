@@ -437,7 +437,7 @@ class SimPX4:
     def _local_position(self) -> None:
         s, pn, vn = self.state, self._position_noise(), self.p.velocity_noise_m_s
         pos = [self._noisy(x, pn) for x in s.pos_ned_m]
-        vel = [self._noisy(v, vn) for v in s.vel_ned_m_s]
+        vel = [self._noisy(v, vn) for v in s.ground_vel_ned_m_s]
         if self._fault("nan_telemetry"):  # a broken estimator upstream
             pos = [math.nan] * 3
         self._out(self.mav.local_position_ned_encode(self._time_boot_ms(), *pos, *vel))
@@ -462,7 +462,7 @@ class SimPX4:
                 int(lon * 1e7),
                 int(alt * 1000),
                 int(-s.pos_ned_m[2] * 1000),
-                *(int(v * 100) for v in s.vel_ned_m_s),
+                *(int(v * 100) for v in s.ground_vel_ned_m_s),
                 hdg,
             )
         )

@@ -60,6 +60,9 @@ def fly_realtime(
 
     proc, p_out, p_cam = spawn_sim(scenario_arg, config_file)
     try:
+        from .agent_sim import fit_map
+
+        cfg = fit_map(cfg, sc)
         run_cfg = cfg.model_copy(
             update={
                 "vehicle": cfg.vehicle.model_copy(
