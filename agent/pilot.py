@@ -188,12 +188,15 @@ class Pilot:
                 raise PilotError("PX4 accepted offboard but does not report it")
             await self.hover(0.05)
 
-    async def fly(self, traj: Trajectory, interrupt: asyncio.Event | None = None) -> bool:
-        """Track `traj` from now until it ends and the vehicle is at its end (True), or until
+    async def fly(
+        self, traj: Trajectory, interrupt: asyncio.Event | None = None, t0: float | None = None
+    ) -> bool:
+        """Track `traj` from now (or on the time base `t0`, to carry on with a trajectory
+        already being flown) until it ends and the vehicle is at its end (True), or until
         `interrupt` is set (False: the last setpoint sent is an altitude-holding stop)."""
         if not self.commanding:
             raise PilotError("not in offboard: call start() first")
-        t0 = self.clock.now()
+        t0 = self.clock.now() if t0 is None else t0
         self.traj, self.traj_t0 = traj, t0
         self.hold_ne_m = None
         done = asyncio.Event()

@@ -86,6 +86,7 @@ class RuntimeOptions:
     mission_timeout_s: float = 900.0
     assurance_margin: float = 0.1  # an online upper bound below this is a predicted violation
     plan_retry_s: float = 20.0  # hold and retry a failed plan this long, then land
+    replan_lead_s: float = 0.15  # a replan in motion starts this far ahead of the vehicle
     arrive_m: float = 1.0
     restart_backoff_s: tuple[float, ...] = (0.5, 1.0, 2.0, 4.0)
 
@@ -359,19 +360,22 @@ class Agent:
             reason = "; ".join(dict.fromkeys(self.reasons)) or "interrupted"
             self.reasons.clear()
             self.interrupt.clear()
+            moving = None if done else route
             if self.land_requested:
                 self.outcome.reason = "operator: land"
                 return
             if self.pending_switch is not None:
                 to = self.pending_switch.to_mode
+                moving = None
                 await self._apply_switch(self.pending_switch)
                 reason = f"mode switch to {to}"
             if self.hold_requested or not self.camera_ok:
+                moving = None
                 await self._hold_until_clear()
                 if self.land_requested:
                     self.outcome.reason = "operator: land"
                     return
-            route = await self._plan(reason)
+            route = await self._plan(reason, moving)
 
     async def _hold_until_clear(self) -> None:
         why = "operator hold" if self.hold_requested else "camera lost"
@@ -386,33 +390,46 @@ class Agent:
         while self.world.frames == 0 and self.clock.now() < t_end:
             await self.pilot.hover(0.1)
 
-    async def _plan(self, reason: str) -> Route | None:
-        """Hover while a route is planned and screened; retry on failure, then give up."""
+    async def _plan(self, reason: str, moving: Route | None = None) -> Route | None:
+        """Plan and screen a route; retry on failure (holding), then give up (None).
+
+        With `moving`, the vehicle keeps flying that route while the new one is computed
+        (a replan in flight: no stop), and the new route starts where and at the speed the
+        vehicle will be; otherwise it holds position while planning."""
         self.set_phase("plan" if reason == "initial" else "replan", reason)
         t_give_up = self.clock.now() + self.opt.plan_retry_s
+        period = 1.0 / self.cfg.rates.control_hz
         while True:
             est = self.pilot.estimate()
-            start = (est.pos_ned_m[0], est.pos_ned_m[1])
+            n, e = est.pos_ned_m[0], est.pos_ned_m[1]
+            vel = (est.vel_ned_m_s[0], est.vel_ned_m_s[1]) if moving else (0.0, 0.0)
+            lead_s = self.opt.replan_lead_s if moving else 0.0
+            start = (n + vel[0] * lead_s, e + vel[1] * lead_s)
             assert self.goal_ne_m is not None
-            goal = self.goal_ne_m
             t0 = self.clock.now()
             w0 = time.perf_counter()
-            job = self._route_job(start, goal)
+            job = self._route_job(start, self.goal_ne_m, vel)
             try:
                 if self.opt.offload:
                     fut = asyncio.get_running_loop().run_in_executor(None, job)
+                    if moving is not None:
+                        ready = asyncio.Event()
+                        fut.add_done_callback(lambda _, ev=ready: ev.set())  # type: ignore[misc]
+                        await self.pilot.fly(moving.trajectory, ready, t0=self.pilot.traj_t0)
                     while not fut.done():
-                        await self.pilot.hover(1.0 / self.cfg.rates.control_hz)
+                        await self.pilot.hover(period)
                     route = fut.result()
                 else:
-                    await self.pilot.hover(1.0 / self.cfg.rates.control_hz)
-                    route = job()
+                    if moving is None:
+                        await self.pilot.hover(period)
+                    route = job()  # the loop blocks: PX4 keeps the last setpoint meanwhile
                     self.vehicle.feed_watchdog()
             except PlanningError as e:
                 self.event("plan_failed", reason=reason, error=f"{type(e).__name__}: {e}")
                 if self.clock.now() > t_give_up:
                     self.outcome.reason = f"no safe plan: {e}"
                     return None
+                moving = None  # hold while retrying
                 await self.pilot.hover(1.0 / self.cfg.rates.planning_hz)
                 continue
             plan_ms = (time.perf_counter() - w0) * 1000
@@ -426,7 +443,10 @@ class Agent:
             return route
 
     def _route_job(
-        self, start: tuple[float, float], goal: tuple[float, float]
+        self,
+        start: tuple[float, float],
+        goal: tuple[float, float],
+        vel: tuple[float, float] = (0.0, 0.0),
     ) -> Callable[[], Route]:
         mode = self.world.mode
         cm = self.world.cmap
@@ -434,9 +454,10 @@ class Agent:
         served = list(self.deriver.served)
         limits = ShieldLimits(mode.speed_limit_kph)
         settings = RouteSettings(
-            speed_m_s=limits.max_horizontal_m_s * 0.9,
+            speed_m_s=limits.max_horizontal_m_s * 0.95,
             down_m=-self.cfg.vehicle.takeoff_altitude_m,
             dt_s=self.cfg.rates.monitor_dt_s,
+            initial_vel_ne_m_s=vel,
         )
         origin = (cm.spec.origin_n_m, cm.spec.origin_e_m)
 
@@ -619,7 +640,10 @@ class Agent:
             value=value,
             hard=hard,
         )
-        if hard and self.phase == "fly":
+        speed_rule = "speed_limit_kph" in self.rules.modes[self.mode_name].spec(rid).params
+        if hard and self.phase == "fly" and not speed_rule:
+            # (the speed limit is the shield's and governor's to keep: a new route would not
+            # change it, so a speed violation is logged as the fault it is)
             what = "heading below margin" if predicted else "violated"
             self.reasons.append(f"rule {rid} {what} ({value:.2f})")
             self.interrupt.set()

@@ -35,6 +35,7 @@ class RouteSettings:
     crop_margin_m: float = 15.0
     pause_margin_s: float = 0.5
     escape_max_m: float = 3.0
+    initial_vel_ne_m_s: tuple[float, float] = (0.0, 0.0)  # the vehicle's velocity at the start
 
 
 @dataclass(frozen=True)
@@ -141,8 +142,18 @@ def plan_route(
             if stop_pause > 0
             else (full_path, ())
         )
+        v0 = 0.0
+        if len(p) > 1:
+            d = p[1] - p[0]
+            v0 = float(np.dot(settings.initial_vel_ne_m_s, d) / max(np.linalg.norm(d), 1e-9))
         return parameterise(
-            p, settings.speed_m_s, settings.accel_m_s2, settings.down_m, settings.dt_s, stops
+            p,
+            settings.speed_m_s,
+            settings.accel_m_s2,
+            settings.down_m,
+            settings.dt_s,
+            stops,
+            initial_speed_m_s=v0,
         )
 
     def signals(tr: Trajectory) -> dict[str, np.ndarray]:

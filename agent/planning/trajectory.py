@@ -50,8 +50,11 @@ def parameterise(
     dt_s: float = 0.1,
     stops: tuple[tuple[int, float], ...] = (),
     ds_m: float = 0.02,
+    initial_speed_m_s: float = 0.0,
 ) -> Trajectory:
-    """`path_ne_m` (m, 2) waypoints; `stops` as (waypoint index, duration s)."""
+    """`path_ne_m` (m, 2) waypoints; `stops` as (waypoint index, duration s);
+    `initial_speed_m_s`: the speed along the path at its start (a replan in motion starts
+    at the vehicle's speed instead of from rest; capped at `speed_m_s`)."""
     path = np.asarray(path_ne_m, dtype=float)
     if path.ndim != 2 or path.shape[1] != 2 or len(path) < 1:
         raise ValueError(f"path must be (m, 2) waypoints, got shape {path.shape}")
@@ -81,7 +84,8 @@ def parameterise(
     for ss in stop_s:  # exact samples at the stop points
         s = np.union1d(s, [ss])
     vmax = np.full(len(s), speed_m_s)
-    vmax[0] = vmax[-1] = 0.0
+    vmax[0] = min(max(0.0, initial_speed_m_s), speed_m_s)
+    vmax[-1] = 0.0
     stop_idx = {int(np.argmin(np.abs(s - ss))): d for ss, d in stop_s.items()}
     for i in stop_idx:
         vmax[i] = 0.0
