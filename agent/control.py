@@ -89,7 +89,7 @@ class Shield:
     events: dict[str, int] = field(default_factory=dict)
     trim_m_s: float = 0.0  # speed governor: how far the cap is lowered (>= 0)
     governor_gain_per_s: float = 8.0
-    governor_target: float = 0.95  # of the cap: the ground speed the governor holds to
+    governor_target: float = 0.9  # of the cap: the ground speed the governor holds to
 
     def govern(self, ground_speed_m_s: float, dt_s: float) -> None:
         """Speed governor with integral action: when the measured ground speed exceeds the

@@ -454,7 +454,7 @@ class Agent:
         served = list(self.deriver.served)
         limits = ShieldLimits(mode.speed_limit_kph)
         settings = RouteSettings(
-            speed_m_s=limits.max_horizontal_m_s * 0.95,
+            speed_m_s=limits.max_horizontal_m_s * 0.85,
             down_m=-self.cfg.vehicle.takeoff_altitude_m,
             dt_s=self.cfg.rates.monitor_dt_s,
             initial_vel_ne_m_s=vel,

@@ -9,7 +9,7 @@ world: {size_ne_m: [60, 40], origin_ne_m: [-10, -20], resolution_m: 0.1}
 terrain:
   base: grass
   patches:
-    - {label: sidewalk, kind: strip, from_ne_m: [20, -20], to_ne_m: [20, 20], width_m: 2.0}
+    - {label: sidewalk, kind: strip, from_ne_m: [20, -20], to_ne_m: [20, 20], width_m: 1.5}
     - {label: water, kind: disc, centre_ne_m: [32, 12], radius_m: 3.0}
 trees:
   - {ne_m: [10, 1.6], radius_m: 0.8}
