@@ -781,12 +781,14 @@ class Agent:
         planner keeps a larger one, so in normal flight this never acts)."""
         n, e = est.pos_ned_m[0], est.pos_ned_m[1]
         cm = self.world.cmap
+        clearance = self.rules.modes[self.mode_name].clearance_m
+        d0 = float(cm.dist_o_at(np.array([n]), np.array([e]))[0])
+        if not math.isfinite(d0) or d0 > clearance + 1.0:
+            return sp  # nothing near: the common case, one lookup
         h = cm.spec.resolution_m
         d = cm.dist_o_at(np.array([n, n + h, n - h, n, n]), np.array([e, e, e, e + h, e - h]))
         grad = ((d[1] - d[2]) / (2 * h), (d[3] - d[4]) / (2 * h))
-        out, changed = clearance_guard(
-            sp, float(d[0]), grad, self.rules.modes[self.mode_name].clearance_m
-        )
+        out, changed = clearance_guard(sp, float(d[0]), grad, clearance)
         if changed:
             self.guard_events += 1
             if self.guard_events == 1 or self.guard_events % 100 == 0:

@@ -2,6 +2,8 @@
 # direct line (the 1 m / 2 m buffers change the path), a stop sign where the natural route
 # meets the sidewalk (rules 4.1/4.2), and a battery that crosses the 30 % low-battery threshold
 # about midway (rules tighten: 3 km/h, 2 m, 3 s sidewalk exit, grass preference removed).
+# The band is 1.5 m wide: under 3 km/h (2.7 km/h after the shield's margin) a 2.5 m band takes
+# over 3.3 s to cross, so the low-battery R1 and R3 could not both hold.
 name: paper
 description: grass - sidewalk band - grass, two trees by the direct line, a stop sign, low battery midway
 seed: 0
