@@ -44,6 +44,7 @@ def run(
     """Fly a real vehicle or PX4 SITL (MAVSDK on the config's connection URL)."""
     from .evaluation import load_record
     from .evaluation.report import write_report
+    from .link import VehicleError
     from .logs import configure_logging
     from .service import record_dir_for, run_agent
 
@@ -51,7 +52,11 @@ def run(
     configure_logging(cfg.logging.level, cfg.logging.json_output)
     target = _goal(goal) or cfg.goal_north_east_m
     rec = record_dir_for(cfg, out)
-    outcome = asyncio.run(run_agent(cfg, rules, target, rec))
+    try:
+        outcome = asyncio.run(run_agent(cfg, rules, target, rec))
+    except (VehicleError, OSError) as e:
+        typer.echo(f"error: {type(e).__name__}: {e}", err=True)
+        raise typer.Exit(1) from None
     summ = write_report(load_record(rec), rules)
     typer.echo(json.dumps({"record": str(rec), **_brief(summ), "reason": outcome.reason}))
     raise typer.Exit(0 if outcome.goal_reached else 1)

@@ -18,10 +18,10 @@ import numpy as np
 
 from agent.config import AgentConfig
 from agent.mapping.camera_model import Pose
-from agent.perception.color import ColorSegmenter
 from agent.perception.segmenter import Segmenter
 from agent.rules import RuleSet
 from agent.runtime import Agent, Outcome, RuntimeOptions
+from agent.service import make_segmenter
 
 from .camera_stream import SimCamera
 from .inproc import InProcessVehicle
@@ -121,7 +121,7 @@ async def fly_agent(
         rules,
         veh,
         SimFrameFeed(camera),
-        segmenter or ColorSegmenter(),
+        segmenter or make_segmenter(cfg),
         sc.goal_ne_m,
         record_dir=record_dir,
         options=options or RuntimeOptions(offload=False),
