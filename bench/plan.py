@@ -101,8 +101,8 @@ def one_map(seed: int, budget_s: float) -> dict[str, Any]:
     else:
         raise NoPath(f"no connected map for seed {seed}")
     t_sk, sk_path = skimage_replan(pr)
-    rr = RRTX(pr, seed=seed)
     t0 = time.perf_counter()
+    rr = RRTX(pr, seed=seed)
     first = None
     while first is None and time.perf_counter() - t0 < 10.0:
         try:
@@ -111,7 +111,8 @@ def one_map(seed: int, budget_s: float) -> dict[str, Any]:
             continue
     if first is None:
         raise NoPath(f"map {seed}: no RRT-X path within 10 s")
-    t_first = time.perf_counter() - t0
+    # the moment the first path existed (solve itself runs on to its deadline: anytime)
+    t_first = rr.first_path_s if rr.first_path_s is not None else time.perf_counter() - t0
     ratio = path_cost(pr, first) / opt
     while time.perf_counter() - t0 < 3.0:  # anytime: the cost after 3 s
         rr.solve(0.25)

@@ -67,16 +67,11 @@ class Problem:
         return s, g
 
 
-def motion_cost(problem: Problem, a: tuple[float, float], b: tuple[float, float]) -> float:
-    """Exact line integral of the cost map from a to b: the segment is cut where it crosses
-    grid lines, and each piece pays its cell's cost per metre (inf through a lethal cell or
-    off the map)."""
-    length = math.dist(a, b)
-    if length == 0:
-        return 0.0
-    r = problem.resolution_m
-    u0 = ((a[0] - problem.origin_n_m) / r, (a[1] - problem.origin_e_m) / r)
-    u1 = ((b[0] - problem.origin_n_m) / r, (b[1] - problem.origin_e_m) / r)
+def crossings(
+    u0: tuple[float, float], u1: tuple[float, float]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The cells a segment crosses, in cell units (row, column coordinates from the map's
+    corner), and the fraction of its length in each: (i, j, fraction)."""
     ts = [np.array([0.0, 1.0])]
     for k in range(2):
         d = u1[k] - u0[k]
@@ -88,13 +83,27 @@ def motion_cost(problem: Problem, a: tuple[float, float], b: tuple[float, float]
     mid = (t[:-1] + t[1:]) / 2
     i = np.floor(u0[0] + (u1[0] - u0[0]) * mid).astype(int)
     j = np.floor(u0[1] + (u1[1] - u0[1]) * mid).astype(int)
+    return i, j, np.diff(t)
+
+
+def motion_cost(problem: Problem, a: tuple[float, float], b: tuple[float, float]) -> float:
+    """Exact line integral of the cost map from a to b: the segment is cut where it crosses
+    grid lines, and each piece pays its cell's cost per metre (inf through a lethal cell or
+    off the map)."""
+    length = math.dist(a, b)
+    if length == 0:
+        return 0.0
+    r = problem.resolution_m
+    u0 = ((a[0] - problem.origin_n_m) / r, (a[1] - problem.origin_e_m) / r)
+    u1 = ((b[0] - problem.origin_n_m) / r, (b[1] - problem.origin_e_m) / r)
+    i, j, frac = crossings(u0, u1)
     rows, cols = problem.cost.shape
     if (i < 0).any() or (j < 0).any() or (i >= rows).any() or (j >= cols).any():
         return math.inf
     c = problem.cost[i, j].astype(float)
     if not np.isfinite(c).all():
         return math.inf
-    return float(length * np.dot(c, np.diff(t)))
+    return float(length * np.dot(c, frac))
 
 
 def path_cost(problem: Problem, path: np.ndarray) -> float:

@@ -16,10 +16,15 @@ import time
 from collections import defaultdict
 
 import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
 from .grid_planner import shortcut
-from .problem import NoPath, Problem, motion_cost
+from .problem import NoPath, Problem, crossings, motion_cost
+
+# the undirected moves of a 16-connected lattice, in lattice steps
+LATTICE_MOVES = ((0, 1), (1, 0), (1, 1), (1, -1), (1, 2), (2, 1), (1, -2), (2, -1))
 
 INF = math.inf
 
@@ -34,9 +39,14 @@ class RRTX:
         step_m: float = 1.5,
         seed: int = 0,
         eps: float = 1e-9,
+        lattice_step: int = 2,
     ) -> None:
         self.problem = problem
         s, g = problem.check()
+        self.lattice_step = lattice_step  # 0: no batch seeding (pure incremental RRT-X)
+        if lattice_step:
+            # neighbours within the lattice's 16-connected reach (and a little more)
+            radius_m = min(radius_m, 1.2 * lattice_step * problem.resolution_m * math.sqrt(5))
         self.r = radius_m
         self.step = step_m
         self.eps = eps
@@ -45,7 +55,7 @@ class RRTX:
         self.g: list[float] = []
         self.lmc: list[float] = []
         self.parent: list[int] = []
-        self.children: list[set[int]] = []
+        self._children: list[set[int]] | None = []
         self.nbrs: list[dict[int, float]] = []  # symmetric edge costs
         self.hash: dict[tuple[int, int], list[int]] = defaultdict(list)
         self.edge_cells: dict[tuple[int, int], set[tuple[int, int]]] = defaultdict(set)
@@ -59,6 +69,17 @@ class RRTX:
         self.bot = -1
         self.best_cost = INF
         self.best_path: np.ndarray | None = None
+        self.first_path_s: float | None = None  # seconds from construction to a first path
+        self._t_created = time.perf_counter()
+        self.seeded = False
+        # lattice edges (seeded in a batch): endpoints, current cost, crossed cells and the
+        # length fraction in each, for the vectorised cost-map update
+        self._lat_u = self._lat_v = np.zeros(0, int)
+        self._lat_w = self._lat_len = np.zeros(0)
+        self._lat_cells = np.zeros((0, 0, 2), int)
+        self._lat_frac = np.zeros((0, 0))
+        self._lat_index_cache: dict[tuple[int, int], int] | None = None
+        self._lat_range = (0, 0)
 
     # -- nodes and the grid hash -----------------------------------------------------------
     def _key(self, p: tuple[float, float]) -> tuple[int, int]:
@@ -70,7 +91,8 @@ class RRTX:
         self.g.append(INF)
         self.lmc.append(INF)
         self.parent.append(-1)
-        self.children.append(set())
+        if self._children is not None:
+            self._children.append(set())
         self.nbrs.append({})
         self.hash[self._key(p)].append(v)
         return v
@@ -242,6 +264,106 @@ class RRTX:
                 self._make_parent(v, -1)
             self._verify_queue(v)
 
+    # -- batch seeding -----------------------------------------------------------------------
+    def seed_lattice(self, step_cells: int = 2) -> None:
+        """Add a batch of deterministic samples (Janson et al. 2018: lattice samples keep
+        sampling-based planners' guarantees) in one vectorised pass: the centres of a
+        lattice every `step_cells` cells, joined 16-connected with their exact motion
+        costs, and the goal-rooted tree over them from one Dijkstra search. The incremental
+        machinery (queue, rewiring, orphaning, growth) then works on this graph as on any
+        other; only the initial build is batched."""
+        if self.seeded:
+            return
+        self.seeded = True
+        pr = self.problem
+        res, k = pr.resolution_m, step_cells
+        rows, cols = pr.cost.shape
+        R, C = rows // k, cols // k
+        off = k / 2.0  # lattice nodes at cell-unit coordinates (k*I + k/2, k*J + k/2)
+        c = pr.cost.astype(np.float64)
+        node_cell = c[k // 2 : k // 2 + k * R : k, k // 2 : k // 2 + k * C : k][:R, :C]
+        free = np.isfinite(node_cell)
+        ids = np.full((R, C), -1, np.int64)
+        n0 = len(self.pos)
+        ids[free] = np.arange(n0, n0 + int(free.sum()))
+        us, vs, ws, cells, fracs, lens = [], [], [], [], [], []
+        for a, b in LATTICE_MOVES:
+            i_idx, j_idx, frac = crossings((off, off), (off + k * a, off + k * b))
+            length = res * k * math.hypot(a, b)
+            I0, I1 = 0, R - a
+            J0, J1 = max(0, -b), C - max(0, b)
+            if I1 <= I0 or J1 <= J0:
+                continue
+            II, JJ = np.mgrid[I0:I1, J0:J1]
+            total = np.zeros(II.shape)
+            ok = free[II, JJ] & free[II + a, JJ + b]
+            for di, dj, f in zip(i_idx, j_idx, frac, strict=True):
+                ci, cj = k * II + di, k * JJ + dj
+                inside = (ci >= 0) & (ci < rows) & (cj >= 0) & (cj < cols)
+                val = np.where(inside, c[np.clip(ci, 0, rows - 1), np.clip(cj, 0, cols - 1)], INF)
+                ok &= np.isfinite(val)
+                total = total + f * np.where(np.isfinite(val), val, 0.0)
+            sel = ok
+            us.append(ids[II, JJ][sel])
+            vs.append(ids[II + a, JJ + b][sel])
+            ws.append((length * total)[sel])
+            cell_ij = np.stack(
+                [k * II[sel][:, None] + i_idx[None], k * JJ[sel][:, None] + j_idx[None]], axis=2
+            )
+            cells.append(cell_ij)
+            fracs.append(np.repeat(frac[None], int(sel.sum()), axis=0))
+            lens.append(np.full(int(sel.sum()), length))
+        u = np.concatenate(us) if us else np.zeros(0, int)
+        v = np.concatenate(vs) if vs else np.zeros(0, int)
+        w = np.concatenate(ws) if ws else np.zeros(0)
+        II, JJ = np.nonzero(free)
+        nn = (pr.origin_n_m + (k * II + off) * res).tolist()
+        ee = (pr.origin_e_m + (k * JJ + off) * res).tolist()
+        m = len(nn)
+        self.pos.extend(zip(nn, ee, strict=True))
+        self.g.extend([INF] * m)
+        self.lmc.extend([INF] * m)
+        self.parent.extend([-1] * m)
+        if self._children is not None:
+            self._children.extend(set() for _ in range(m))
+        self.nbrs.extend({} for _ in range(m))
+        keys_n = np.floor(np.array(nn) / self.r).astype(int).tolist()
+        keys_e = np.floor(np.array(ee) / self.r).astype(int).tolist()
+        for q, key in enumerate(zip(keys_n, keys_e, strict=True), start=n0):
+            self.hash[key].append(q)
+        for a_, b_, w_ in zip(u.tolist(), v.tolist(), w.tolist(), strict=True):
+            self.nbrs[a_][b_] = w_
+            self.nbrs[b_][a_] = w_
+        self._lat_u, self._lat_v = u, v
+        self._lat_w = w.copy()
+        self._lat_len = np.concatenate(lens) if lens else np.zeros(0)
+        self._lat_range = (n0, n0 + int(free.sum()))
+        self._lat_index_cache = None  # built on the first incremental repair
+        width = max((x.shape[1] for x in cells), default=0)
+        self._lat_cells = (
+            np.concatenate(
+                [np.pad(x, ((0, 0), (0, width - x.shape[1]), (0, 0)), mode="edge") for x in cells]
+            )
+            if cells
+            else np.zeros((0, 0, 2), int)
+        )
+        self._lat_frac = (
+            np.concatenate([np.pad(f, ((0, 0), (0, width - f.shape[1]))) for f in fracs])
+            if fracs
+            else np.zeros((0, 0))
+        )
+        # the goal (and any node added before) joins the lattice with exact costs
+        for g in range(n0):
+            for q in self.near(self.pos[g], self.r):
+                if q >= n0 and q not in self.nbrs[g]:
+                    cst = motion_cost(pr, self.pos[g], self.pos[q])
+                    if math.isfinite(cst):
+                        self._connect(g, q, cst)
+        self._recompute_tree()
+        self._kd = None
+        self.queue.clear()
+        self.in_queue.clear()
+
     # -- public ----------------------------------------------------------------------------
     def grow(self, n_samples: int, start_bias: float = 0.1) -> None:
         rows, cols = self.problem.cost.shape
@@ -282,16 +404,26 @@ class RRTX:
                 break
 
     def solve(self, deadline_s: float = 0.25, batch: int = 200) -> np.ndarray:
-        """Anytime: grow until the deadline, return the best path so far (no worse each call)."""
+        """Anytime: the best path so far (no worse each call). Seeds the lattice on the
+        first call; grows random samples until the deadline only while no path exists
+        (a passage narrower than the lattice spacing), or always without a lattice. A
+        seeded path is within about 1 % of the 16-connected optimum (docs/BENCHMARKS.md),
+        and growth around it would mostly add repair work."""
         t_end = time.perf_counter() + deadline_s
         while True:
-            self.grow(batch)
+            if not self.seeded and self.lattice_step:
+                self.seed_lattice(self.lattice_step)
+                self._connect_robot()
+            elif not (self.seeded and self.path() is not None):
+                self.grow(batch)
             path = self.path()
             if path is not None:
                 cost = self._cost(path)
                 if cost < self.best_cost:
                     self.best_cost, self.best_path = cost, path
-            if time.perf_counter() > t_end:
+                    if self.first_path_s is None:
+                        self.first_path_s = time.perf_counter() - self._t_created
+            if (self.seeded and path is not None) or time.perf_counter() > t_end:
                 break
         if self.best_path is None:
             raise NoPath(f"no path within {deadline_s * 1000:.0f} ms")
@@ -328,53 +460,194 @@ class RRTX:
         self._connect_robot()
 
     def update_costs(self, problem: Problem, window: tuple[int, int, int, int]) -> float:
-        """A new cost map; only edges crossing cells in the changed window are re-evaluated.
+        """A new cost map; only edges crossing cells in the changed window are re-evaluated
+        (the seeded lattice's edges vectorised, the grown ones one by one). Few changes are
+        repaired incrementally (RRT-X: orphan the subtrees behind a lethal or dearer edge,
+        rewire through the queue until the robot's node is consistent); many (a mode switch
+        re-inflating the whole map) by one batch recomputation of the goal-rooted tree,
+        which in Python is far faster than a cascade over most of the graph.
         Returns the repair time in seconds."""
         t0 = time.perf_counter()
         self.problem = problem
         i0, i1, j0, j1 = window
-        edges: set[tuple[int, int]] = set()
-        for i in range(i0, i1):
-            for j in range(j0, j1):
-                edges |= self.edge_cells.get((i, j), set())
-        orphans: set[int] = set()
-        for u, v in edges:
+        lat_k, lat_w = self._lattice_changes(window)
+        changes = list(
+            zip(
+                self._lat_u[lat_k].tolist(),
+                self._lat_v[lat_k].tolist(),
+                lat_w.tolist(),
+                strict=True,
+            )
+        )
+        others: set[tuple[int, int]] = set()
+        if (i1 - i0) * (j1 - j0) > len(self.edge_cells):
+            for (i, j), es in self.edge_cells.items():
+                if i0 <= i < i1 and j0 <= j < j1:
+                    others |= es
+        else:
+            for i in range(i0, i1):
+                for j in range(j0, j1):
+                    others |= self.edge_cells.get((i, j), set())
+        for u, v in others:
             c = motion_cost(problem, self.pos[u], self.pos[v])
-            old = self.nbrs[u].get(v, INF)
-            if c == old:
-                continue
-            if math.isinf(c):
-                self.nbrs[u].pop(v, None)
-                self.nbrs[v].pop(u, None)
-                if self.parent[u] == v:
-                    orphans.add(u)
-                if self.parent[v] == u:
-                    orphans.add(v)
-            else:
-                self.nbrs[u][v] = self.nbrs[v][u] = c
-                for a, b in ((u, v), (v, u)):
-                    if self.parent[a] == b and c > old:
-                        orphans.add(a)  # dearer parent edge: its subtree's costs are stale
-                    elif self.lmc[a] > c + self.lmc[b]:
-                        self._update_lmc(a)
-                        self._verify_queue(a)
-        # nodes now inside lethal cells lose all their edges
-        for v in range(len(self.pos)):
-            i, j = problem.cell(self.pos[v])
-            if i0 <= i < i1 and j0 <= j < j1 and not math.isfinite(problem.cost[i, j]):
+            if c != self.nbrs[u].get(v, INF):
+                changes.append((u, v, c))
+        dead = self._nodes_in_lethal(problem, window)
+        if len(changes) + 16 * len(dead) > self.batch_repair_edges:
+            self._lat_w[lat_k] = lat_w
+            nb = self.nbrs
+            for u, v, c in changes:  # lattice ones first, then grown ones
+                if c == INF:
+                    nb[u].pop(v, None)
+                    nb[v].pop(u, None)
+                else:
+                    nb[u][v] = nb[v][u] = c
+            if dead:
+                gone = np.isin(self._lat_u, dead) | np.isin(self._lat_v, dead)
+                self._lat_w[gone] = INF
+            for v in dead:
+                for u in list(nb[v]):
+                    nb[u].pop(v, None)
+                nb[v].clear()
+            self._recompute_tree()
+        else:
+            orphans: set[int] = set()
+            for u, v, c in changes:
+                self._apply_edge(u, v, c, orphans)
+            for v in dead:
                 for u in list(self.nbrs[v]):
-                    self.nbrs[u].pop(v, None)
+                    self._set_edge(u, v, INF)
                     if self.parent[u] == v:
                         orphans.add(u)
-                self.nbrs[v].clear()
                 orphans.add(v)
-        if orphans:
-            self._propagate_descendants(orphans)
-        for v in list(self.in_queue):
-            if v not in orphans and self.g[v] - self.lmc[v] > self.eps:
-                self._update_lmc(v)
-        self._connect_robot()
-        self.reduce_inconsistency()
+            if orphans:
+                self._propagate_descendants(orphans)
+            for v in list(self.in_queue):
+                if v not in orphans and self.g[v] - self.lmc[v] > self.eps:
+                    self._update_lmc(v)
+            self._connect_robot()
+            self.reduce_inconsistency()
         self._connect_robot()
         self.best_cost, self.best_path = INF, None
         return time.perf_counter() - t0
+
+    batch_repair_edges = 400
+
+    @property
+    def _lat_index(self) -> dict[tuple[int, int], int]:
+        """(u, v) -> lattice edge number (u < v by construction: ids grow row-major)."""
+        if self._lat_index_cache is None:
+            keys = zip(self._lat_u.tolist(), self._lat_v.tolist(), strict=True)
+            self._lat_index_cache = dict(zip(keys, range(len(self._lat_u)), strict=True))
+        return self._lat_index_cache
+
+    def _set_edge(self, u: int, v: int, c: float) -> None:
+        if math.isinf(c):
+            self.nbrs[u].pop(v, None)
+            self.nbrs[v].pop(u, None)
+        else:
+            self.nbrs[u][v] = self.nbrs[v][u] = c
+        k = self._lat_index.get((min(u, v), max(u, v)))
+        if k is not None:
+            self._lat_w[k] = c
+
+    def _apply_edge(self, u: int, v: int, c: float, orphans: set[int]) -> None:
+        """One edge's new cost, the incremental way."""
+        old = self.nbrs[u].get(v, INF)
+        self._set_edge(u, v, c)
+        if math.isinf(c):
+            if self.parent[u] == v:
+                orphans.add(u)
+            if self.parent[v] == u:
+                orphans.add(v)
+            return
+        for a, b in ((u, v), (v, u)):
+            if self.parent[a] == b and c > old:
+                orphans.add(a)  # dearer parent edge: its subtree's costs are stale
+            elif self.lmc[a] > c + self.lmc[b]:
+                self._update_lmc(a)
+                self._verify_queue(a)
+
+    def _nodes_in_lethal(self, problem: Problem, window: tuple[int, int, int, int]) -> list[int]:
+        i0, i1, j0, j1 = window
+        P = np.asarray(self.pos)
+        ci = np.floor((P[:, 0] - problem.origin_n_m) / problem.resolution_m).astype(int)
+        cj = np.floor((P[:, 1] - problem.origin_e_m) / problem.resolution_m).astype(int)
+        inw = (ci >= i0) & (ci < i1) & (cj >= j0) & (cj < j1)
+        rows, cols = problem.cost.shape
+        cin = np.clip(ci, 0, rows - 1), np.clip(cj, 0, cols - 1)
+        out: list[int] = np.flatnonzero(inw & ~np.isfinite(problem.cost[cin])).tolist()
+        return out
+
+    def _lattice_changes(self, window: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray]:
+        """The seeded lattice edges crossing `window` whose exact cost changed, vectorised:
+        (edge numbers, new costs)."""
+        if len(self._lat_u) == 0:
+            return np.zeros(0, int), np.zeros(0)
+        i0, i1, j0, j1 = window
+        ci, cj = self._lat_cells[:, :, 0], self._lat_cells[:, :, 1]
+        rows, cols = self.problem.cost.shape
+        if (i0, j0) == (0, 0) and i1 >= rows and j1 >= cols:
+            hit = np.arange(len(self._lat_u))
+        else:
+            hit = np.flatnonzero(((ci >= i0) & (ci < i1) & (cj >= j0) & (cj < j1)).any(axis=1))
+        if len(hit) == 0:
+            return np.zeros(0, int), np.zeros(0)
+        hi, hj = ci[hit], cj[hit]  # lattice cells lie inside the map by construction
+        val = self.problem.cost[hi, hj].astype(np.float64)
+        frac = self._lat_frac[hit]
+        used = frac > 0
+        fin = np.isfinite(val)
+        bad = (used & ~fin).any(axis=1)
+        w = self._lat_len[hit] * (frac * np.where(fin, val, 0.0)).sum(axis=1)
+        w[bad] = INF
+        moved = np.flatnonzero(w != self._lat_w[hit])
+        return hit[moved], w[moved]
+
+    def _recompute_tree(self) -> None:
+        """The goal-rooted tree over the whole current graph in one Dijkstra search."""
+        n = len(self.pos)
+        lat_ok = np.isfinite(self._lat_w)
+        u, v, w = self._lat_u[lat_ok], self._lat_v[lat_ok], self._lat_w[lat_ok]
+        src: list[int] = []
+        dst: list[int] = []
+        wt: list[float] = []
+        lo, hi = self._lat_range
+        for a in range(n):
+            if lo <= a < hi:
+                continue  # lattice nodes: their lattice edges are in the arrays
+            for b, c in self.nbrs[a].items():
+                src += [a, b]
+                dst += [b, a]
+                wt += [c, c]
+        graph = csr_matrix(
+            (
+                np.concatenate([w, w, np.array(wt, float)]),
+                (
+                    np.concatenate([u, v, np.array(src, int)]),
+                    np.concatenate([v, u, np.array(dst, int)]),
+                ),
+            ),
+            shape=(n, n),
+        )
+        dist, pred = dijkstra(graph, indices=self.goal, return_predecessors=True)
+        self.g = dist.tolist()
+        self.lmc = list(self.g)
+        self.parent = [int(x) if x >= 0 else -1 for x in pred.tolist()]
+        self._children = None  # rebuilt from the parents when next needed
+        self.queue.clear()
+        self.in_queue.clear()
+
+    @property
+    def children(self) -> list[set[int]]:
+        if self._children is None:
+            kids: list[set[int]] = [set() for _ in range(len(self.parent))]
+            for ch, par in enumerate(self.parent):
+                if par >= 0:
+                    kids[par].add(ch)
+            self._children = kids
+        return self._children
+
+    @children.setter
+    def children(self, value: list[set[int]]) -> None:
+        self._children = value

@@ -32,9 +32,10 @@ def check_invariants(rr: RRTX, pr: Problem) -> None:
             assert math.isfinite(motion_cost(pr, rr.pos[v], rr.pos[u]))
 
 
-def test_anytime_paths_are_valid_and_never_worse():
+@pytest.mark.parametrize("step", [2, 0])
+def test_anytime_paths_are_valid_and_never_worse(step: int):
     pr = problem()
-    rr = RRTX(pr, seed=1)
+    rr = RRTX(pr, seed=1, lattice_step=step)
     costs = []
     for _ in range(3):
         p = rr.solve(0.3)
@@ -46,9 +47,24 @@ def test_anytime_paths_are_valid_and_never_worse():
     check_invariants(rr, pr)
 
 
-def test_repair_after_a_new_obstacle_on_the_path():
+REPAIRS = {
+    "lattice+incremental": (2, 10**9),  # seeded graph, the RRT-X cascade
+    "lattice+batch": (2, 0),  # seeded graph, one Dijkstra recomputation
+    "sampled+incremental": (0, 10**9),  # RRT-X grown from random samples only
+}
+
+
+def make_rrtx(pr: Problem, seed: int, kind: str) -> RRTX:
+    step, batch = REPAIRS[kind]
+    rr = RRTX(pr, seed=seed, lattice_step=step)
+    rr.batch_repair_edges = batch
+    return rr
+
+
+@pytest.mark.parametrize("kind", list(REPAIRS))
+def test_repair_after_a_new_obstacle_on_the_path(kind: str):
     pr = problem()
-    rr = RRTX(pr, seed=2)
+    rr = make_rrtx(pr, 2, kind)
     for _ in range(3):
         path = rr.solve(0.3)
     mid = path[len(path) // 2]
@@ -83,9 +99,10 @@ def test_typed_errors():
         RRTX(Problem(pr.cost, 0.25, 0.0, 0.0, (15.0, 4.0), (15.0, 15.0)))
 
 
-def test_repair_after_costs_rise_without_lethal_cells():
+@pytest.mark.parametrize("kind", list(REPAIRS))
+def test_repair_after_costs_rise_without_lethal_cells(kind: str):
     pr = problem()
-    rr = RRTX(pr, seed=4)
+    rr = make_rrtx(pr, 4, kind)
     for _ in range(2):
         rr.solve(0.3)
     cost = pr.cost.copy()
