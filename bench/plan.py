@@ -210,9 +210,13 @@ def campaign(maps: int = 20, budget_s: float = 0.25) -> dict[str, Any]:
         "median": {k: stat(k, statistics.median) for k in keys},
         "worst": {k: stat(k, max) for k in keys},
         "repairs_valid": sum(r["repair_valid"] for r in rows),
+        # maps still connected after the buffer grew, and how many repairs reached the goal
+        "mode_connected": sum(math.isfinite(r["skimage_mode_replan_ms"]) for r in rows),
         "mode_repairs_valid": sum(r["mode_repair_valid"] for r in rows),
         "mode_repairs_faster_than_skimage": sum(
-            r["mode_repair_ms"] < r["skimage_mode_replan_ms"] for r in rows
+            r["mode_repair_ms"] < r["skimage_mode_replan_ms"]
+            for r in rows
+            if math.isfinite(r["skimage_mode_replan_ms"])
         ),
     }
 

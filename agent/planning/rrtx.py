@@ -23,6 +23,7 @@ from scipy.spatial import cKDTree
 from .grid_planner import shortcut
 from .problem import NoPath, Problem, crossings, motion_cost
 
+BLOCKED = 1e18  # a lethal lattice edge's weight in the compressed layout (beyond the search limit)
 # the undirected moves of a 16-connected lattice, in lattice steps
 LATTICE_MOVES = ((0, 1), (1, 0), (1, 1), (1, -1), (1, 2), (2, 1), (1, -2), (2, -1))
 
@@ -80,6 +81,9 @@ class RRTX:
         self._lat_frac = np.zeros((0, 0))
         self._lat_index_cache: dict[tuple[int, int], int] | None = None
         self._lat_range = (0, 0)
+        self._lat_order = self._lat_indices = np.zeros(0, int)
+        self._pos_arr = np.zeros((0, 2))
+        self._lat_indptr = np.zeros(1, int)
 
     # -- nodes and the grid hash -----------------------------------------------------------
     def _key(self, p: tuple[float, float]) -> tuple[int, int]:
@@ -336,6 +340,12 @@ class RRTX:
             self.nbrs[b_][a_] = w_
         self._lat_u, self._lat_v = u, v
         self._lat_w = w.copy()
+        n_all = len(self.pos)  # the lattice nodes are in already
+        src2, dst2 = np.concatenate([u, v]), np.concatenate([v, u])
+        order = np.lexsort((dst2, src2))
+        self._lat_order = order
+        self._lat_indices = dst2[order]
+        self._lat_indptr = np.searchsorted(src2[order], np.arange(n_all + 1))
         self._lat_len = np.concatenate(lens) if lens else np.zeros(0)
         self._lat_range = (n0, n0 + int(free.sum()))
         self._lat_index_cache = None  # built on the first incremental repair
@@ -570,7 +580,9 @@ class RRTX:
 
     def _nodes_in_lethal(self, problem: Problem, window: tuple[int, int, int, int]) -> list[int]:
         i0, i1, j0, j1 = window
-        P = np.asarray(self.pos)
+        if len(self._pos_arr) != len(self.pos):
+            self._pos_arr = np.asarray(self.pos)
+        P = self._pos_arr
         ci = np.floor((P[:, 0] - problem.origin_n_m) / problem.resolution_m).astype(int)
         cj = np.floor((P[:, 1] - problem.origin_e_m) / problem.resolution_m).astype(int)
         inw = (ci >= i0) & (ci < i1) & (cj >= j0) & (cj < j1)
@@ -590,7 +602,15 @@ class RRTX:
         if (i0, j0) == (0, 0) and i1 >= rows and j1 >= cols:
             hit = np.arange(len(self._lat_u))
         else:
-            hit = np.flatnonzero(((ci >= i0) & (ci < i1) & (cj >= j0) & (cj < j1)).any(axis=1))
+            # edges reach at most 2 lattice steps from their first cell: prefilter on it
+            reach = 2 * self.lattice_step + 1
+            f0, f1 = ci[:, 0], cj[:, 0]
+            near = np.flatnonzero(
+                (f0 >= i0 - reach) & (f0 < i1 + reach) & (f1 >= j0 - reach) & (f1 < j1 + reach)
+            )
+            si, sj = ci[near], cj[near]
+            inside = ((si >= i0) & (si < i1) & (sj >= j0) & (sj < j1)).any(axis=1)
+            hit = near[inside]
         if len(hit) == 0:
             return np.zeros(0, int), np.zeros(0)
         hi, hj = ci[hit], cj[hit]  # lattice cells lie inside the map by construction
@@ -605,32 +625,30 @@ class RRTX:
         return hit[moved], w[moved]
 
     def _recompute_tree(self) -> None:
-        """The goal-rooted tree over the whole current graph in one Dijkstra search."""
+        """The goal-rooted tree over the whole current graph in one Dijkstra search: the
+        lattice's edges from a compressed-row layout built once at seeding (only the
+        weights are refreshed), the other nodes' edges added from their neighbour sets."""
         n = len(self.pos)
-        lat_ok = np.isfinite(self._lat_w)
-        u, v, w = self._lat_u[lat_ok], self._lat_v[lat_ok], self._lat_w[lat_ok]
+        w2 = np.concatenate([self._lat_w, self._lat_w])[self._lat_order]
+        data = np.where(np.isfinite(w2), w2, BLOCKED)
+        indptr = self._lat_indptr
+        if len(indptr) - 1 < n:
+            indptr = np.concatenate([indptr, np.full(n + 1 - len(indptr), indptr[-1])])
+        graph = csr_matrix((data, self._lat_indices, indptr), shape=(n, n))
         src: list[int] = []
         dst: list[int] = []
         wt: list[float] = []
         lo, hi = self._lat_range
         for a in range(n):
             if lo <= a < hi:
-                continue  # lattice nodes: their lattice edges are in the arrays
+                continue  # lattice nodes: their lattice edges are in the layout
             for b, c in self.nbrs[a].items():
                 src += [a, b]
                 dst += [b, a]
                 wt += [c, c]
-        graph = csr_matrix(
-            (
-                np.concatenate([w, w, np.array(wt, float)]),
-                (
-                    np.concatenate([u, v, np.array(src, int)]),
-                    np.concatenate([v, u, np.array(dst, int)]),
-                ),
-            ),
-            shape=(n, n),
-        )
-        dist, pred = dijkstra(graph, indices=self.goal, return_predecessors=True)
+        if src:
+            graph = graph + csr_matrix((wt, (src, dst)), shape=(n, n))
+        dist, pred = dijkstra(graph, indices=self.goal, return_predecessors=True, limit=BLOCKED / 2)
         self.g = dist.tolist()
         self.lmc = list(self.g)
         self.parent = [int(x) if x >= 0 else -1 for x in pred.tolist()]
