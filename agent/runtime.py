@@ -17,7 +17,8 @@ Tasks (named as below in logs):
 Non-critical tasks are restarted with backoff when they fail. Stages pass frozen values
 (estimates, routes, mode switches) through attributes that hold only the latest value.
 Every exit path, including SIGTERM and a crashed task, ends in `Pilot.safe_hold`, unless
-PX4 has taken control or is landing.
+PX4 has taken control or is landing. The monitor task, the re-screening and the clearance
+guard are in `agent/assurance.py`.
 """
 
 from __future__ import annotations
