@@ -85,7 +85,6 @@ class Assurance:
         if not self.monitors:
             return
         final = {rid: (m.finish() if m.samples else math.nan) for rid, m in self.monitors.items()}
-        self.outcome.online[self.mode_name] = final
         self.event("monitors_finished", mode=self.mode_name, robustness=final)
         self.monitors = {}
 

@@ -32,6 +32,7 @@ import aiomqtt
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from .config import MqttConfig
+from .evaluation.record import jsonable
 from .logs import get_logger
 
 log = get_logger("groundlink")
@@ -90,16 +91,7 @@ def parse_command(payload: bytes, token: str | None, modes: tuple[str, ...]) -> 
 
 
 def _json(obj: Any) -> str:
-    def fix(v: Any) -> Any:
-        if isinstance(v, float) and not math.isfinite(v):
-            return None
-        if isinstance(v, dict):
-            return {k: fix(x) for k, x in v.items()}
-        if isinstance(v, list | tuple):
-            return [fix(x) for x in v]
-        return v
-
-    return json.dumps(fix(obj))
+    return json.dumps(jsonable(obj))
 
 
 class GroundLink:

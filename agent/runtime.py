@@ -100,8 +100,6 @@ class Outcome:
     t_start_s: float = 0.0
     t_end_s: float = 0.0
     mode_switches: list[dict[str, Any]] = field(default_factory=list)
-    replans: list[dict[str, Any]] = field(default_factory=list)
-    online: dict[str, dict[str, float]] = field(default_factory=dict)  # mode -> rule -> rho
 
 
 class Agent(Assurance):
@@ -407,7 +405,6 @@ class Agent(Assurance):
             lead_s = self.opt.replan_lead_s if moving else 0.0
             start = (n + vel[0] * lead_s, e + vel[1] * lead_s)
             assert self.goal_ne_m is not None
-            t0 = self.clock.now()
             w0 = time.perf_counter()
             job = self._route_job(start, self.goal_ne_m, vel)
             try:
@@ -438,9 +435,6 @@ class Agent(Assurance):
                 HiddenSigns(self.world.view, self.deriver.served, 1.5).stop_signs
             )
             self._record_plan(route, reason, plan_ms)
-            self.outcome.replans.append(
-                {"t_s": t0, "reason": reason, "mode": self.mode_name, "plan_ms": plan_ms}
-            )
             return route
 
     def _route_job(

@@ -36,17 +36,19 @@ class RecordError(ValueError):
     """A record folder that cannot be read (names the file and what is wrong)."""
 
 
-def _jsonable(v: Any) -> Any:
+def jsonable(v: Any) -> Any:
+    """`v` with numpy values made plain and non-finite floats made JSON-safe: NaN -> null,
+    +-inf -> "inf"/"-inf" (the one convention of records, summaries and the ground link)."""
     if isinstance(v, float) and not math.isfinite(v):
         return None if math.isnan(v) else ("inf" if v > 0 else "-inf")
     if isinstance(v, np.ndarray):
-        return _jsonable(v.tolist())
+        return jsonable(v.tolist())
     if isinstance(v, np.generic):
-        return _jsonable(v.item())
+        return jsonable(v.item())
     if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
+        return {str(k): jsonable(x) for k, x in v.items()}
     if isinstance(v, list | tuple):
-        return [_jsonable(x) for x in v]
+        return [jsonable(x) for x in v]
     return v
 
 
@@ -77,7 +79,7 @@ class Recorder:
             "dt_s": dt_s,
             "columns": list(self.columns),
             "codes": {k: list(v) for k, v in self.codes.items()},
-            "meta": _jsonable(dict(meta or {})),
+            "meta": jsonable(dict(meta or {})),
         }
         tmp = self.path / "record.json.tmp"
         tmp.write_text(json.dumps(header, indent=1))
@@ -104,12 +106,12 @@ class Recorder:
             self._last_flush_t = t_s
 
     def event(self, t_s: float, kind: str, **fields: Any) -> None:
-        self._events.write(json.dumps(_jsonable({"t_s": t_s, "kind": kind, **fields})) + "\n")
+        self._events.write(json.dumps(jsonable({"t_s": t_s, "kind": kind, **fields})) + "\n")
         self._events.flush()
 
     def plan(self, t_s: float, reason: str, mode: str, candidates: list[dict[str, Any]]) -> None:
         obj = {"t_s": t_s, "reason": reason, "mode": mode, "candidates": candidates}
-        self._plans.write(json.dumps(_jsonable(obj)) + "\n")
+        self._plans.write(json.dumps(jsonable(obj)) + "\n")
         self._plans.flush()
 
     def costmap(self, why: str, **arrays: Any) -> Path:

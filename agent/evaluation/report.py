@@ -26,19 +26,9 @@ import numpy as np  # noqa: E402
 from ..rules import RuleSet  # noqa: E402
 from ..signals import SIGNAL_NAMES as SIGNALS  # noqa: E402
 from .metrics import RunMetrics, body_series, flight_metrics, mode_segments  # noqa: E402
-from .record import Record  # noqa: E402
+from .record import Record, jsonable  # noqa: E402
 
 CLASS_COLOURS = {"preferred": "tab:green", "tolerated": "tab:orange", "violating": "tab:red"}
-
-
-def _finite(x: Any) -> Any:
-    if isinstance(x, float) and not math.isfinite(x):
-        return None if math.isnan(x) else ("inf" if x > 0 else "-inf")
-    if isinstance(x, dict):
-        return {k: _finite(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_finite(v) for v in x]
-    return x
 
 
 def summary(rec: Record, metrics: RunMetrics) -> dict[str, Any]:
@@ -56,7 +46,7 @@ def summary(rec: Record, metrics: RunMetrics) -> dict[str, Any]:
             "violation_s": r.violation_s,
             "first_violation_s": r.first_violation_s,
         }
-    return _finite(
+    return jsonable(
         {
             "goal_reached": metrics.goal_reached,
             "duration_s": metrics.duration_s,
