@@ -3,15 +3,15 @@ one simulated clock in one process.
 
 The agent side is the production code: `Pilot` (estimator, tracker, shield, guards) on the
 `Vehicle` protocol, and camera frames rendered from the vehicle's pose, segmented, projected
-and fused into the semantic grid and the active mode's cost map. Until the planner and the
-runtime land (issues "Planner" and "The agent"), the route is the straight line from start
-to goal; this module is what `safenav sim --lockstep` will build on.
+and fused into the semantic grid and the active mode's cost map. The route is the
+straight line from start to goal, or (`prior_map`) the agent's planning round on the true
+map. This is the pilot-and-perception harness of `python -m sitl lockstep` and `safenav bench
+lockstep`; the full agent in lockstep is `sitl.agent_sim`.
 """
 
 from __future__ import annotations
 
 import asyncio
-import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -22,20 +22,16 @@ from agent.clock import LoopClock
 from agent.config import AgentConfig
 from agent.control import Shield, ShieldLimits
 from agent.mapping.camera_model import Pose
-from agent.mapping.costmap import CostMap, CostParams, build_costmap, update_costmap
-from agent.mapping.grid import GridSpec
-from agent.mapping.projection import project_frame
-from agent.mapping.semantic import SemanticGrid
-from agent.mapping.view import BeliefView
+from agent.mapping.costmap import CostMap
 from agent.perception.color import ColorSegmenter
 from agent.pilot import Pilot, PilotConfig
-from agent.planning.grid_planner import GridPlanner
-from agent.planning.problem import Problem
-from agent.planning.screening import Screener, ScreeningResult
-from agent.planning.trajectory import Trajectory, parameterise, stops_at_signs
+from agent.planning.route import RouteSettings, plan_route
+from agent.planning.screening import ScreeningResult
+from agent.planning.trajectory import parameterise
 from agent.rules import RuleSet
-from agent.signals import SignalDeriver, signals_along
+from agent.signals import SignalDeriver
 from agent.stl import robustness
+from agent.world_model import WorldModel
 
 from .battery import BatteryParams
 from .camera_stream import SimCamera
@@ -43,10 +39,9 @@ from .dynamics import DynamicsParams
 from .inproc import InProcessVehicle
 from .lockstep import run_lockstep
 from .px4 import Fault, SimParams
+from .scenario import LABELS as SCENE_LABELS
 from .scenario import Scenario
 from .world import Scene, TruthView
-
-LABELS = ("grass", "sidewalk", "tree", "water", "stop_sign")
 
 
 @dataclass
@@ -95,46 +90,39 @@ def prior_map_route(
     scene: Scene, cfg: AgentConfig, rules: RuleSet, mode_name: str = "normal"
 ) -> tuple[np.ndarray, tuple[tuple[int, float], ...], ScreeningResult]:
     """Plan and screen the route on the scene's true map, as with a map known in advance:
-    the 16-connected grid planner, stops at the stop signs, the mode's hard specs."""
-    mode = rules.modes[mode_name]
-    grid = GridSpec.square(
-        cfg.map.size_m, cfg.map.resolution_m, cfg.map.origin_north_m, cfg.map.origin_east_m
-    )
+    the agent's own planning round (`plan_route`) on a world model filled with the truth."""
+    world = WorldModel(cfg, rules, mode_name)
+    grid = world.grid
     ii, jj = np.mgrid[0 : grid.rows, 0 : grid.cols]
     north = grid.origin_n_m + (ii + 0.5) * grid.resolution_m
     east = grid.origin_e_m + (jj + 0.5) * grid.resolution_m
     si = np.floor((north - scene.spec.origin_n_m) / scene.spec.resolution_m).astype(int)
     sj = np.floor((east - scene.spec.origin_e_m) / scene.spec.resolution_m).astype(int)
     inside = (si >= 0) & (si < scene.spec.rows) & (sj >= 0) & (sj < scene.spec.cols)
+    to_world = np.array([world.labels.index(lab) for lab in SCENE_LABELS])
     labels = np.zeros(grid.shape, int)
-    labels[inside] = scene.labels[si[inside], sj[inside]]
-    sg = SemanticGrid(grid, LABELS)
-    sg.set_truth(labels)
-    # plan with a margin beyond the rule's clearance: obstacle cells are resolution-sized
-    # and the vehicle tracks its path to a few centimetres
-    params = CostParams.from_mode(mode, LABELS, rules.obstacle_labels, cfg.map.unknown_cost_per_m)
-    margin_m = 0.75 * grid.resolution_m + 0.25
-    params = dataclasses.replace(params, clearance_m=params.clearance_m + margin_m)
-    cm = build_costmap(grid, sg.probs, sg.known, params)
-    cost = cm.cost.copy()
+    labels[inside] = to_world[scene.labels[si[inside], sj[inside]]]
+    world.sgrid.set_truth(labels)
+    world.set_mode(mode_name)
+    cost = world.cmap.cost.copy()
     cost[~inside] = np.inf  # never leave the world
-    view = BeliefView(cm, sg)
     sc = scene.scenario
-    problem = Problem(
-        cost, grid.resolution_m, grid.origin_n_m, grid.origin_e_m, sc.start_ne_m, sc.goal_ne_m
+    settings = RouteSettings(
+        speed_m_s=ShieldLimits(world.mode.speed_limit_kph).max_horizontal_m_s * 0.8,
+        down_m=-sc.altitude_m,
+        dt_s=cfg.rates.monitor_dt_s,
     )
-    speed = ShieldLimits(mode.speed_limit_kph).max_horizontal_m_s * 0.8
-    pause = max((s.pause_s for s in sc.stop_signs), default=3.0) + 0.5
-
-    def make(path: np.ndarray) -> Trajectory:
-        p, stops = stops_at_signs(path, list(view.stop_signs), pause)
-        return parameterise(p, speed, 0.5, -sc.altitude_m, stops=stops)
-
-    result = Screener(
-        mode.specs, lambda tr: signals_along(tr, view), make, cfg.rates.monitor_dt_s
-    ).screen(problem, GridPlanner(16))
-    path, stops = stops_at_signs(result.best.path, list(view.stop_signs), pause)
-    return path, stops, result
+    route = plan_route(
+        cost,
+        grid.resolution_m,
+        (grid.origin_n_m, grid.origin_e_m),
+        world.view,
+        world.mode,
+        sc.start_ne_m,
+        sc.goal_ne_m,
+        settings,
+    )
+    return route.path, route.stops, route.screening
 
 
 def executed_robustness(
@@ -176,31 +164,20 @@ async def _fly(
         return Pose(n, e, d, sim.state.yaw_rad)
 
     camera = SimCamera(scene, cfg.camera, pose, lambda: sim.t_s, seed=seed)
-    grid = GridSpec.square(
-        cfg.map.size_m, cfg.map.resolution_m, cfg.map.origin_north_m, cfg.map.origin_east_m
-    )
-    sgrid = SemanticGrid(grid, LABELS, cfg.map.decay_per_s)
-    mode = rules.modes["normal"]
-    params = CostParams.from_mode(mode, LABELS, rules.obstacle_labels, cfg.map.unknown_cost_per_m)
-    cmap = build_costmap(grid, sgrid.probs, sgrid.known, params)
+    world = WorldModel(cfg, rules, "normal")
     seg = ColorSegmenter()
     clock = LoopClock()
-    shield = Shield(ShieldLimits(mode.speed_limit_kph))
+    shield = Shield(ShieldLimits(world.mode.speed_limit_kph))
     pilot = Pilot(veh, clock, shield, PilotConfig())
 
     async def perceive() -> None:
-        nonlocal cmap
         period = 1.0 / cfg.rates.perception_hz
         while True:
             await asyncio.sleep(period)
             frame = camera.next_frame()
             if frame is None or -sim.state.pos_ned_m[2] < 1.0:
                 continue
-            probs = seg.segment(frame, LABELS)
-            win = sgrid.update(
-                project_frame(probs, camera.intr, camera.mount, pose(), grid), clock.now()
-            )
-            cmap, _ = update_costmap(cmap, sgrid.probs, sgrid.known, win)
+            world.observe(seg.segment(frame, world.labels), pose(), clock.now())
             out.frames += 1
 
     async def record() -> None:
@@ -234,7 +211,7 @@ async def _fly(
             t.cancel()
         await asyncio.gather(*tasks, return_exceptions=True)
         await veh.close()
-    out.costmap = cmap
+    out.costmap = world.cmap
 
 
 def fly_scenario(
