@@ -126,6 +126,12 @@ def one_map(seed: int, budget_s: float) -> dict[str, Any]:
     c2[w[0] : w[1], w[2] : w[3]] = np.inf
     _clear(c2, start, res)
     pr2 = Problem(c2, res, 0.0, 0.0, start, goal)
+    # the same repair through the RRT-X cascade alone (no batch recomputation), same graph
+    rc = RRTX(pr, seed=seed)
+    rc.solve(budget_s)
+    rc.batch_repair_edges = 10**9
+    t_cascade = rc.update_costs(pr2, w)
+    cascade = rc.path()
     t_rep = rr.update_costs(pr2, w)
     rep = rr.path()
     try:
@@ -165,6 +171,10 @@ def one_map(seed: int, budget_s: float) -> dict[str, Any]:
         if rep is not None and math.isfinite(opt2)
         else math.inf,
         "skimage_replan_ms": t_sk2 * 1000,
+        "repair_cascade_ms": t_cascade * 1000,
+        "repair_cascade_cost_ratio": (path_cost(pr2, cascade) / opt2)
+        if cascade is not None and math.isfinite(opt2)
+        else math.inf,
         "mode_switch_cells": int(len(changed)),
         "mode_repair_ms": t_mode * 1000,
         "mode_repair_valid": rep3 is not None and math.isfinite(path_cost(pr3, rep3)),
@@ -193,6 +203,8 @@ def campaign(maps: int = 20, budget_s: float = 0.25) -> dict[str, Any]:
         "rrtx_cost_ratio_3s",
         "repair_ms",
         "repair_cost_ratio",
+        "repair_cascade_ms",
+        "repair_cascade_cost_ratio",
         "skimage_ms",
         "skimage_replan_ms",
         "skimage_cost_ratio",

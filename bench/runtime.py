@@ -46,6 +46,8 @@ def recorder_overhead(samples: int = 100_000, columns: int = 45) -> dict[str, fl
 
 def switch_latency_lockstep(seeds: list[int], scenario: str = "paper") -> dict[str, Any]:
     from agent.config import load_config
+    from agent.evaluation import load_record
+    from agent.evaluation.report import write_report
     from agent.logs import configure_logging
     from agent.rules import load_rules
     from sitl.agent_sim import fly_lockstep
@@ -63,9 +65,6 @@ def switch_latency_lockstep(seeds: list[int], scenario: str = "paper") -> dict[s
             lat += [m["latency_s"] for m in run.outcome.mode_switches]
             wall.append(run.wall_s)
             sim.append(run.sim_s)
-            from agent.evaluation import load_record
-            from agent.evaluation.report import write_report
-
             t0 = time.perf_counter()
             write_report(load_record(d), rules)
             report_s.append(time.perf_counter() - t0)
