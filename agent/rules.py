@@ -8,6 +8,7 @@ is a `RulesError` naming the file, the line and the field.
 
 from __future__ import annotations
 
+import difflib
 import math
 import re
 from dataclasses import dataclass, field
@@ -16,8 +17,9 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from .stl import Const, Formula, STLSyntaxError, parse, signals_of
+from .stl import Const, Formula, Pred, STLSyntaxError, parse, signals_of, unbounded_memory
 from .stl.parser import resolve_definitions
+from .stl.syntax import subformulas
 from .yamlio import FileError, Loc, Marks, field_name, from_validation, load_yaml
 
 REQUIRED_MODES = ("normal", "low_battery")
@@ -236,16 +238,45 @@ class _Checker:
         except STLSyntaxError as e:
             raise self.fail(("definitions",), e.message) from None
         for n, f in resolved.items():
-            self._check_signal_names(("definitions", n), f)
+            self._check_signal_names(("definitions", n), f, defs[n])
+            self._check_units(("definitions", n), f, defs[n])
         return resolved
 
-    def _check_signal_names(self, loc: Loc, f: Formula) -> None:
+    def _check_signal_names(self, loc: Loc, f: Formula, text: str = "") -> None:
         for s in sorted(signals_of(f)):
             if s not in self.raw.signals:
-                raise self.fail(loc, self._unknown("signal", s, self.raw.signals))
+                msg = self._unknown("signal", s, self.raw.signals, self.raw.definitions)
+                raise self.fail(loc, msg + _column_of(text, s))
 
-    def _unknown(self, what: str, name: str, known: Any) -> str:
-        return f"unknown {what} '{name}'; declared {what}s: {sorted(known)}"
+    def _check_units(self, loc: Loc, f: Formula, text: str) -> None:
+        """A linear expression adds quantities of one unit only (`speed_kph - dist_o_m`
+        mixes km/h and m)."""
+        for g in subformulas(f):
+            if not isinstance(g, Pred) or len(g.terms) < 2:
+                continue
+            units = {n: self.raw.signals[n].unit for n, _ in g.terms}
+            if len(set(units.values())) > 1:
+                mix = ", ".join(f"{n} in {u}" for n, u in units.items())
+                raise self.fail(
+                    loc,
+                    f"'{g}' adds quantities of different units ({mix}); compare signals of "
+                    "one unit, or write two comparisons" + _column_of(text, g.terms[0][0]),
+                )
+
+    def _check_memory(self, loc: Loc, f: Formula) -> None:
+        hit = unbounded_memory(f)
+        if hit is not None:
+            raise self.fail(
+                loc,
+                f"'{hit}' cannot be monitored in bounded memory in flight (an unbounded U, "
+                "or an unbounded G/F under another temporal operator, needs every sample "
+                "of the flight); give it a finite upper bound",
+            )
+
+    def _unknown(self, what: str, name: str, known: Any, also: Any = ()) -> str:
+        close = difflib.get_close_matches(name, [*known, *also], n=1, cutoff=0.6)
+        hint = f"did you mean '{close[0]}'? " if close else ""
+        return f"unknown {what} '{name}'; {hint}declared {what}s: {sorted(known)}"
 
     def _mode(self, mode: str, defs: dict[str, Formula]) -> ModeRules:
         decl = self.raw.modes[mode]
@@ -329,17 +360,45 @@ class _Checker:
             raise self.fail(
                 (*loc, "params", mode, name), f"parameter '{name}' is not used by the formula"
             )
-        text = _PARAM.sub(lambda m: _num(params[m.group(1)]), rule.formula)
+        text, columns = _substitute(rule.formula, params)
         try:
             phi = parse(text, defs)
         except STLSyntaxError as e:
+            col = columns[min(e.column, len(columns)) - 1]
             raise self.fail(
-                (*loc, "formula"), f"does not parse: {e.message} at column {e.column} of '{text}'"
+                (*loc, "formula"),
+                f"does not parse: {e.message} at column {col} of '{rule.formula}'",
             ) from None
-        self._check_signal_names((*loc, "formula"), phi)
+        self._check_signal_names((*loc, "formula"), phi, rule.formula)
+        self._check_units((*loc, "formula"), phi, rule.formula)
+        self._check_memory((*loc, "formula"), phi)
         return Spec(
             rule.id, rule.name, rule.text, rule.kind, rule.priority, phi, text, dict(params)
         )
+
+
+def _substitute(text: str, params: dict[str, float]) -> tuple[str, list[int]]:
+    """Replace `{name}` by the parameter's value; for every column (1-based) of the result,
+    the column of the text as written that produced it (plus one past the end)."""
+    out: list[str] = []
+    cols: list[int] = []
+    pos = 0
+    for m in _PARAM.finditer(text):
+        out.append(text[pos : m.start()])
+        cols += range(pos + 1, m.start() + 1)
+        value = _num(params[m.group(1)])
+        out.append(value)
+        cols += [m.start() + 1] * len(value)
+        pos = m.end()
+    out.append(text[pos:])
+    cols += range(pos + 1, len(text) + 2)
+    return "".join(out), cols
+
+
+def _column_of(text: str, name: str) -> str:
+    """' (column N)' of the first use of `name` in the formula as written, if found."""
+    m = re.search(rf"(?<![A-Za-z0-9_]){re.escape(name)}(?![A-Za-z0-9_])", text)
+    return f" (column {m.start() + 1} of '{text}')" if m else ""
 
 
 def _num(x: float) -> str:

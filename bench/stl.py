@@ -60,12 +60,18 @@ def synthetic_trace(n: int, seed: int = 0) -> dict[str, np.ndarray]:
 
 
 def _best_of(fn: Callable[[], Any], repeat: int) -> float:
+    """Best of `repeat` calls with the garbage collector off, as `timeit` does (a collection
+    before *each* call evicts the caches and made a 60 us call read 250 us here)."""
     best = float("inf")
-    for _ in range(repeat):
-        gc.collect()
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
+    gc.collect()
+    gc.disable()
+    try:
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            fn()
+            best = min(best, time.perf_counter() - t0)
+    finally:
+        gc.enable()
     return best
 
 
@@ -229,13 +235,51 @@ def run(
                 )
             )
     scaling = window_scaling(sizes[-1], min(online_n, sizes[-1]))
+    short = synthetic_trace(10, seed=3)
     return {
+        # the fixed cost of one offline call (10 samples: almost nothing but overhead)
+        "offline_call_us_at_10_samples": {
+            rid: _offline_time(formulas[rid], short, 200) * 1e6 for rid in RULES
+        },
+        "per_estimate_50hz": per_estimate(rules_file, min(online_n, 20_000)),
         "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
         "python": platform.python_version(),
         "dt_s": DT,
         "rules": [asdict(r) for r in results],
         "window_scaling": scaling,
     }
+
+
+def per_estimate(rules_file: Path, n: int, rate_hz: float = 50.0) -> dict[str, Any]:
+    """Every rule of each mode monitored on every estimate at `rate_hz` (dt = 1/rate, so
+    the windows are 5x as many samples as at 0.1 s): the cost of one estimate for the whole
+    mode, p50/p99/max, and the share of one core that monitoring at that rate takes."""
+    rules = load_rules(rules_file)
+    dt = 1.0 / rate_hz
+    trace = synthetic_trace(n, seed=2)
+    samples = [{k: float(v[i]) for k, v in trace.items()} for i in range(n)]
+    out: dict[str, Any] = {}
+    for name, mode in rules.modes.items():
+        specs = (*mode.specs, *mode.soft)
+        mons = [OnlineMonitor(s.formula, dt, rules.signal_ranges) for s in specs]
+        updates = [m.update for m in mons]
+        clock = time.perf_counter_ns
+        lat = np.empty(n)
+        for k, sample in enumerate(samples):
+            t0 = clock()
+            for u in updates:
+                u(sample)
+            lat[k] = clock() - t0
+        us = lat / 1000.0
+        p50 = float(np.median(us))
+        out[name] = {
+            "rules": len(mons),
+            "p50_us": p50,
+            "p99_us": float(np.percentile(us, 99)),
+            "max_us": float(us.max()),
+            "core_share_at_rate": p50 * rate_hz / 1e6,
+        }
+    return out
 
 
 def window_scaling(n: int, online_n: int) -> dict[str, float]:
@@ -269,6 +313,18 @@ def table(res: dict[str, Any]) -> str:
             f"{f(r['stlrom_offline_us_per_sample'], '>7.3f')} "
             f"{r['online_p50_us']:>11.2f} {r['online_p99_us']:>7.2f} "
             f"{f(r['rtamt_online_p50_us'], '>10.2f')} {f(r['online_speedup'], '>6.0f')}"
+        )
+    calls = res.get("offline_call_us_at_10_samples", {})
+    if calls:
+        lines.append(
+            "offline call at 10 samples (fixed overhead): "
+            + ", ".join(f"{k} {v:.1f} us" for k, v in calls.items())
+        )
+    for mode, r in res.get("per_estimate_50hz", {}).items():
+        lines.append(
+            f"all {r['rules']} rules of {mode} per estimate at 50 Hz: p50 {r['p50_us']:.1f} us, "
+            f"p99 {r['p99_us']:.1f} us, max {r['max_us']:.0f} us "
+            f"({100 * r['core_share_at_rate']:.3f} % of a core)"
         )
     w = res["window_scaling"]
     lines.append(

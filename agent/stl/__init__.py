@@ -19,6 +19,7 @@ from .syntax import (
     Pred,
     Until,
     signals_of,
+    unbounded_memory,
 )
 
 __all__ = [
@@ -40,5 +41,6 @@ __all__ = [
     "parse",
     "robustness",
     "signals_of",
+    "unbounded_memory",
     "violations",
 ]

@@ -337,6 +337,11 @@ class CompiledMonitor:
         m: int = self._state()["m"]
         return m
 
+    def stored_values(self) -> int:
+        """Values held in the deques and queues of the generated code and the ring."""
+        held = sum(len(v) for v in self._state().values() if isinstance(v, deque))
+        return held + len(self._ring) * max(len(self._gen.names), 1)
+
     def finish(self) -> float:
         """Exact final robustness: cone accumulators plus the offline values of the last
         `H_max + 1` samples for what the streams have not finalised."""
@@ -362,10 +367,13 @@ class CompiledMonitor:
             assert isinstance(f, (Always, Eventually))
             lo, hi = window_samples(f.lo, f.hi, gen.dt)
             acc = float(st[f"acc{i}"])
-            first_open = total - gen.H[f.arg]  # child indices not finalised yet
+            # the window's child indices that the stream has not finalised yet: from
+            # `first` to its last index inside the trace; empty once the window closed
+            # (an empty range must not become a negative, wrapping slice of the ring)
+            first = max(lo, total - gen.H[f.arg])
             last = total - 1 if hi is None else min(hi, total - 1)
-            vals = memo[f.arg][max(lo, first_open) - start : last - start + 1]
-            if len(vals):
+            if first <= last:
+                vals = memo[f.arg][first - start : last - start + 1]
                 agg = float(vals.min() if isinstance(f, Always) else vals.max())
                 acc = min(acc, agg) if isinstance(f, Always) else max(acc, agg)
             return acc

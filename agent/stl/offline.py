@@ -8,6 +8,7 @@ sub-formula is evaluated once.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -54,7 +55,7 @@ def linear_value(p: Pred, signals: Mapping[str, np.ndarray]) -> np.ndarray:
 
 def as_trace(phi: Formula, signals: Mapping[str, ArrayLike]) -> tuple[dict[str, np.ndarray], int]:
     """Validate and convert the signals a formula needs into float64 arrays of one length."""
-    need = sorted(signals_of(phi))
+    need = _needed(phi)
     missing = [n for n in need if n not in signals]
     if missing:
         raise SignalError(f"missing signal(s) {missing}; given {sorted(signals)}")
@@ -78,6 +79,22 @@ def as_trace(phi: Formula, signals: Mapping[str, ArrayLike]) -> tuple[dict[str, 
     return arrays, n
 
 
+@lru_cache(maxsize=1024)
+def _needed(phi: Formula) -> list[str]:
+    return sorted(signals_of(phi))
+
+
+@lru_cache(maxsize=1024)
+def _plan(phi: Formula, dt: float) -> tuple[tuple[Formula, tuple[int, int | None] | None], ...]:
+    """Sub-formulas in evaluation order with their windows in samples: computed once per
+    (formula, dt), since this fixed work dominates short traces."""
+    out: list[tuple[Formula, tuple[int, int | None] | None]] = []
+    for f in subformulas(phi):
+        timed = isinstance(f, (Always, Eventually, Until))
+        out.append((f, window_samples(f.lo, f.hi, dt) if timed else None))  # type: ignore[union-attr]
+    return tuple(out)
+
+
 def robustness(phi: Formula, signals: Mapping[str, ArrayLike], dt: float) -> np.ndarray:
     """Robustness of `phi` at every sample; `rho[0]` is the robustness of the whole trace."""
     if not dt > 0:
@@ -91,8 +108,8 @@ def evaluate_all(
 ) -> dict[Formula, np.ndarray]:
     """Robustness arrays of every distinct sub-formula (shared ones once)."""
     memo: dict[Formula, np.ndarray] = {}
-    for f in subformulas(phi):
-        memo[f] = _node(f, memo, arrays, n, dt)
+    for f, window in _plan(phi, dt):
+        memo[f] = _node(f, memo, arrays, n, window)
     return memo
 
 
@@ -101,7 +118,7 @@ def _node(
     memo: Mapping[Formula, np.ndarray],
     arrays: Mapping[str, np.ndarray],
     n: int,
-    dt: float,
+    window: tuple[int, int | None] | None,
 ) -> np.ndarray:
     if isinstance(f, Const):
         return np.full(n, np.inf if f.value else -np.inf)
@@ -116,13 +133,14 @@ def _node(
     if isinstance(f, Implies):
         return np.maximum(-memo[f.left], memo[f.right])
     if isinstance(f, Always):
-        lo, hi = window_samples(f.lo, f.hi, dt)
-        return window_min(memo[f.arg], lo, hi)
+        assert window is not None
+        return window_min(memo[f.arg], *window)
     if isinstance(f, Eventually):
-        lo, hi = window_samples(f.lo, f.hi, dt)
-        return window_max(memo[f.arg], lo, hi)
+        assert window is not None
+        return window_max(memo[f.arg], *window)
     if isinstance(f, Until):
-        return until(memo[f.left], memo[f.right], *window_samples(f.lo, f.hi, dt))
+        assert window is not None
+        return until(memo[f.left], memo[f.right], *window)
     raise TypeError(f"not an STL formula: {f!r}")
 
 

@@ -80,6 +80,9 @@ class _ReferenceMonitor:
             op.flush(self.samples)
         return float(self._root.first)
 
+    def stored_values(self) -> int:
+        return sum(op.stored_values() for op in self._ops)
+
 
 class OnlineMonitor:
     """Monitor one formula over a growing trace, one sample at a time.
@@ -136,6 +139,12 @@ class OnlineMonitor:
             return v
         ref: Verdict = self._impl._verdict
         return ref
+
+    def stored_values(self) -> int:
+        """How many values the monitor keeps (deques, queues, ring buffer): bounded by the
+        windows unless `unbounded_memory(formula)` names a sub-formula."""
+        n: int = self._impl.stored_values()
+        return n
 
     @property
     def so_far(self) -> float:

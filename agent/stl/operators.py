@@ -66,6 +66,15 @@ class _Op:
         """Bounds on the value at index 0 given m samples (exact once finalised)."""
         return (self.first, self.first) if self.count else self.range
 
+    def stored_values(self) -> int:
+        """Values held in this operator's buffers."""
+        return sum(len(getattr(self, n)) for n in _BUFFERS if hasattr(self, n)) + (
+            len(self.ext._mins) + len(self.ext._maxs) if hasattr(self, "ext") else 0
+        )
+
+
+_BUFFERS = ("qa", "qb", "stored", "va", "vb")
+
 
 class _Const(_Op):
     __slots__ = ("value",)

@@ -184,3 +184,27 @@ def horizon_samples(f: Formula, dt: float) -> float:
         _, hi_k = window_samples(f.lo, f.hi, dt)
         return math.inf if hi_k is None else hi_k + sub
     return sub
+
+
+def unbounded_memory(f: Formula) -> Formula | None:
+    """The first sub-formula whose online monitoring would keep every sample (None if none).
+
+    An online monitor's memory is bounded by the windows except for an unbounded `U`
+    (whose value at each index depends on the whole future of both sides) and an unbounded
+    `G`/`F` nested under another temporal operator (needed at every index, each depending on
+    the whole rest of the trace). An unbounded `G`/`F` reached from the root through Boolean
+    connectives only keeps a running min/max and is fine.
+    """
+
+    def visit(g: Formula, under_temporal: bool) -> Formula | None:
+        temporal = isinstance(g, (Always, Eventually, Until))
+        unbounded = isinstance(g, (Always, Eventually, Until)) and math.isinf(g.hi)
+        if unbounded and (isinstance(g, Until) or under_temporal):
+            return g
+        for c in children(g):
+            hit = visit(c, under_temporal or temporal)
+            if hit is not None:
+                return hit
+        return None
+
+    return visit(f, False)

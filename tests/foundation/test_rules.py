@@ -157,6 +157,46 @@ CASES = [
         "has no 'speed_limit_kph'",
         "formula: G[0,inf](speed_kph",
     ),
+    (
+        "mixed_units",
+        "G[0,inf](speed_kph < {speed_limit_kph})",
+        "G[0,inf](speed_kph - dist_o_m < {speed_limit_kph})",
+        "rules[0].formula",
+        "different units (dist_o_m in m, speed_kph in km/h)",
+        "formula: G[0,inf](speed_kph - dist_o_m",
+    ),
+    (
+        "did_you_mean_signal",
+        "G[0,inf](speed_kph < {speed_limit_kph})",
+        "G[0,inf](speed_kmh < {speed_limit_kph})",
+        "rules[0].formula",
+        "unknown signal 'speed_kmh'; did you mean 'speed_kph'? ",
+        "formula: G[0,inf](speed_kmh",
+    ),
+    (
+        "did_you_mean_definition",
+        "G[0,inf](stop_obs -> (F[0,{within_s}] slow & F[0,{within_s}] stopped))",
+        "G[0,inf](stop_obs -> (F[0,{within_s}] slow & F[0,{within_s}] stoped))",
+        "rules[3].formula",
+        "did you mean 'stopped'?",
+        "formula: G[0,inf](stop_obs",
+    ),
+    (
+        "unbounded_until",
+        "G[0,inf](sidewalk -> F[0,{exit_s}](!sidewalk))",
+        "G[0,inf](sidewalk -> F[0,{exit_s}](!sidewalk) & (sidewalk U[0,inf] grass))",
+        "rules[2].formula",
+        "cannot be monitored in bounded memory",
+        "formula: G[0,inf](sidewalk -> F[0,{exit_s}](!sidewalk) & (sidewalk U",
+    ),
+    (
+        "nested_unbounded",
+        "G[0,inf](sidewalk -> F[0,{exit_s}](!sidewalk))",
+        "G[0,inf](sidewalk -> F[0,{exit_s}](!sidewalk) & F[0,inf](!sidewalk))",
+        "rules[2].formula",
+        "'F[0,inf]!(sidewalk > 0.5)' cannot be monitored in bounded memory",
+        "formula: G[0,inf](sidewalk -> F[0,{exit_s}](!sidewalk) & F[0,inf]",
+    ),
 ]
 
 
@@ -181,6 +221,25 @@ def test_malformed_rules_file(tmp_path, case, old, new, field, fragment, anchor)
     if anchor is not None:
         assert err.line == line_of(text, anchor), str(err)
     assert str(err).startswith(f"{path}:{err.line}: ")
+
+
+@pytest.mark.parametrize(
+    ("new", "at"),
+    [
+        # the error's column is in the text as written, before {param} substitution
+        ("G[0,inf](sidewalk -> F[0,{exit_s}](!sidewalk)) &", "end"),
+        ("G[0,inf](sidewalk -> F[{exit_s},{exit_s}](!sidewalk)) | speed_kmh", "speed_kmh"),
+        ("G[0,inf](sidewalk -> F[{exit_s},{exit_s}](!sidewalk)) | ) x", ")"),
+    ],
+)
+def test_columns_refer_to_the_formula_as_written(tmp_path, new, at):
+    column = len(new) + 1 if at == "end" else new.rindex(at) + 1
+    old = "G[0,inf](sidewalk -> F[0,{exit_s}](!sidewalk))"
+    path = tmp_path / "rules.yaml"
+    path.write_text(TEXT.replace(old, new, 1))
+    with pytest.raises(RulesError) as e:
+        load_rules(path)
+    assert f"column {column} of '{new}'" in e.value.message, str(e.value)
 
 
 def test_definition_cycle_is_reported(tmp_path):

@@ -11,13 +11,16 @@ from agent.stl import Always, And, Eventually, Formula, Implies, Not, Or, Pred, 
 SIGNALS = ("x", "y", "z")
 
 
-def _interval(unbounded: bool = True) -> st.SearchStrategy[tuple[float, float]]:
-    bounded = st.tuples(st.integers(0, 4), st.integers(0, 5)).map(
-        lambda t: (float(t[0]), float(t[0] + t[1]))
+def _interval(
+    unbounded: bool = True, lo_max: int = 4, width_max: int = 5, scale: float = 1.0
+) -> st.SearchStrategy[tuple[float, float]]:
+    """[lo, hi] in seconds: integer multiples of `scale` (the sample period of the traces)."""
+    bounded = st.tuples(st.integers(0, lo_max), st.integers(0, width_max)).map(
+        lambda t: (round(t[0] * scale, 9), round((t[0] + t[1]) * scale, 9))
     )
     if not unbounded:
         return bounded
-    open_ = st.integers(0, 3).map(lambda a: (float(a), math.inf))
+    open_ = st.integers(0, 3).map(lambda a: (round(a * scale, 9), math.inf))
     return st.one_of(bounded, bounded, open_)
 
 
@@ -29,18 +32,30 @@ preds = st.builds(
 )
 
 
-def formulas(max_depth: int = 4) -> st.SearchStrategy[Formula]:
+def formulas(
+    max_depth: int = 4,
+    *,
+    until: bool = True,
+    unbounded: bool = True,
+    lo_max: int = 4,
+    width_max: int = 5,
+    scale: float = 1.0,
+) -> st.SearchStrategy[Formula]:
+    """Random formulas; windows of up to `lo_max + width_max` samples of `scale` seconds."""
+
     def extend(children: st.SearchStrategy[Formula]) -> st.SearchStrategy[Formula]:
-        iv = _interval()
-        return st.one_of(
+        iv = _interval(unbounded, lo_max, width_max, scale)
+        ops = [
             st.builds(Not, children),
             st.builds(And, children, children),
             st.builds(Or, children, children),
             st.builds(Implies, children, children),
             st.builds(lambda a, i: Always(a, *i), children, iv),
             st.builds(lambda a, i: Eventually(a, *i), children, iv),
-            st.builds(lambda a, b, i: Until(a, b, *i), children, children, iv),
-        )
+        ]
+        if until:
+            ops.append(st.builds(lambda a, b, i: Until(a, b, *i), children, children, iv))
+        return st.one_of(*ops)
 
     return st.recursive(preds, extend, max_leaves=2**max_depth).filter(
         lambda f: _depth(f) <= max_depth
