@@ -1,257 +1,173 @@
-"""Runtime assurance, as a part of the agent (`agent.runtime.Agent` mixes it in): the online
-STL monitors of the active mode on every monitor sample (violations and predicted
-violations of hard rules trigger a replan; the speed rule is the shield's), the flight
-record's sample rows, the re-screening of the rest of the route as the map grows, and the
-clearance guard every setpoint passes.
+"""Runtime assurance as plain objects that turn observations into mission events:
+
+- `RuleMonitors`: the online STL monitors of the rules in force on every monitor sample (the
+  record's robustness columns) and, beside them, *trigger* monitors restarted with every new
+  route, so a violation or a bound under the margin triggers a replan once per route and
+  again after each replan (a `G[0,inf]` verdict never changes back by itself).
+- `rescreen`: the rest of the route re-screened on a snapshot of the belief (pure; the
+  runtime runs it off the event loop).
+- `ClearanceGuard`: the obstacle buffer of the rules in force on every setpoint.
 """
 
 from __future__ import annotations
 
-import asyncio
 import dataclasses
 import math
-from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from .config import AgentConfig
-from .control import Shield, clearance_guard
-from .evaluation.record import STATUS_CODES, Recorder
+from .control import clearance_guard
+from .estimation import Estimate
+from .link import VelocitySetpoint
 from .logs import get_logger
-from .pilot import Pilot
+from .mapping.costmap import CostMap
+from .mission import RulePredicted, RuleViolated
 from .planning.route import HiddenSigns, Route, out_of_buffer
-from .rules import RuleSet
-from .signals import SIGNAL_NAMES as SIGNALS
-from .signals import MapView, SignalDeriver, signals_along
-from .stl import OnlineMonitor, robustness
-from .world_model import WorldModel
+from .rules import ModeRules
+from .signals import MapView, signals_along
+from .stl import OnlineMonitor, Verdict, robustness
 
 log = get_logger("assurance")
 
 
-class Assurance:
-    """State it reads and writes lives on the agent; declared here for the type checker."""
+@dataclass(frozen=True)
+class MonitorParams:
+    dt_s: float
+    margin: float  # an online upper bound below this is a predicted violation
+    ranges: Mapping[str, tuple[float, float]]
 
-    cfg: AgentConfig
-    rules: RuleSet
-    pilot: Pilot
-    shield: Shield
-    world: WorldModel
-    deriver: SignalDeriver
-    true_deriver: SignalDeriver | None
-    truth: MapView | None
-    true_state: Callable[[], tuple[float, float, float, float, float, float]] | None
-    recorder: Recorder | None
-    groundlink: Any
-    opt: Any
-    outcome: Any
-    clock: Any
-    mode_name: str
-    phase: str
-    monitoring: bool
-    monitors: dict[str, OnlineMonitor]
-    route: Route | None
-    reasons: list[str]
-    interrupt: asyncio.Event
-    fault_injector: Callable[[str], None] | None
-    guard_events: int
-    _statuses: dict[str, str]
-    _hard: set[str]
-    _predicted: set[str]
-    _rule_ids: list[str]
-    _battery_pct: float
-    _signs_planned: int
 
-    if TYPE_CHECKING:  # the agent's methods this part calls
+class RuleMonitors:
+    """Monitors of one mode's rules: the record's (whole mode) and the triggers' (per route)."""
 
-        def event(self, kind: str, **fields: Any) -> None: ...
+    def __init__(self, mode: ModeRules, params: MonitorParams) -> None:
+        self.mode = mode
+        self.p = params
+        specs = (*mode.specs, *mode.soft)
+        self.record = {s.rule_id: self._new(s.formula) for s in specs}
+        # hard rules whose breach a new route can help (the speed limit is the shield's and
+        # governor's to keep: a new route would not change it, so it is logged, not replanned)
+        self._hard = tuple(
+            s for s in mode.specs if "speed_limit_kph" not in s.params and s.kind != "soft"
+        )
+        self.triggers: dict[str, OnlineMonitor] = {}
+        self._fired: set[str] = set()
+        self.violations: list[tuple[str, float]] = []  # (rule, value) newly violated
 
-        def _maybe_start_mode(self, dist_o_m: float) -> None: ...
+    def _new(self, formula: Any) -> OnlineMonitor:
+        return OnlineMonitor(formula, self.p.dt_s, self.p.ranges)
 
-    # -- monitors --------------------------------------------------------------------------
-    def _start_monitors(self) -> None:
-        mode = self.rules.modes[self.mode_name]
-        ranges = self.rules.signal_ranges
-        self.monitors = {
-            s.rule_id: OnlineMonitor(s.formula, self.cfg.rates.monitor_dt_s, ranges)
-            for s in (*mode.specs, *mode.soft)
-        }
-        self._hard = {s.rule_id for s in mode.specs}
-        self._statuses = dict.fromkeys(self.monitors, "undecided")
-        self._predicted = set()
+    def rearm(self) -> None:
+        """A new route flies from now: triggers judge the flight from here on."""
+        self.triggers = {s.rule_id: self._new(s.formula) for s in self._hard}
+        self._fired = set()
 
-    def _finish_monitors(self) -> None:
-        if not self.monitors:
-            return
-        final = {rid: (m.finish() if m.samples else math.nan) for rid, m in self.monitors.items()}
-        self.event("monitors_finished", mode=self.mode_name, robustness=final)
-        self.monitors = {}
+    def disarm(self) -> None:
+        self.triggers = {}
 
-    def _monitor_step(self) -> None:
-        est = self.pilot.estimate()
-        n, e, d = est.pos_ned_m
-        vn, ve, vd = est.vel_ned_m_s
-        sig = self.deriver.step(n, e, vn, ve)
-        self._maybe_start_mode(sig["dist_o_m"])
-        verdicts = {}
-        for rid, mon in self.monitors.items():
+    def update(
+        self, sig: Mapping[str, float]
+    ) -> tuple[dict[str, Verdict], list[RuleViolated | RulePredicted]]:
+        verdicts: dict[str, Verdict] = {}
+        for rid, mon in self.record.items():
+            before = mon.verdict.status
             v = mon.update(sig)
             verdicts[rid] = v
-            prev = self._statuses[rid]
-            if v.status != prev:
-                self._statuses[rid] = v.status
-                if v.status == "violated":
-                    self._on_violation(rid, v.upper, predicted=False)
-            if (
-                v.status == "undecided"
-                and v.upper < self.opt.assurance_margin
-                and rid not in self._predicted
-            ):
-                self._predicted.add(rid)
-                self._on_violation(rid, v.upper, predicted=True)
-        if self.recorder is not None:
-            self._record_sample(est.t_s, (n, e, d, vn, ve, vd), sig, verdicts)
-        if self.groundlink is not None:
-            self.groundlink.publish_state(
-                {
-                    "t_s": est.t_s,
-                    "mode": self.mode_name,
-                    "phase": self.phase,
-                    "north_m": n,
-                    "east_m": e,
-                    "down_m": d,
-                    "speed_kph": sig["speed_kph"],
-                },
-                {
-                    rid: {"lower": v.lower, "upper": v.upper, "status": v.status}
-                    for rid, v in verdicts.items()
-                },
-            )
+            if v.status == "violated" and before != "violated":
+                self.violations.append((rid, v.upper))
+        events: list[RuleViolated | RulePredicted] = []
+        for rid, mon in self.triggers.items():
+            v = mon.update(sig)
+            if rid in self._fired:
+                continue
+            if v.status == "violated":
+                self._fired.add(rid)
+                events.append(RuleViolated(rid, v.upper))
+            elif v.status == "undecided" and v.upper < self.p.margin:
+                self._fired.add(rid)
+                events.append(RulePredicted(rid, v.upper))
+        return verdicts, events
 
-    def _on_violation(self, rid: str, value: float, predicted: bool) -> None:
-        hard = rid in self._hard
-        self.event(
-            "predicted_violation" if predicted else "violation",
-            rule=rid,
-            mode=self.mode_name,
-            value=value,
-            hard=hard,
-        )
-        speed_rule = "speed_limit_kph" in self.rules.modes[self.mode_name].spec(rid).params
-        if hard and self.phase == "fly" and not speed_rule:
-            # (the speed limit is the shield's and governor's to keep: a new route would not
-            # change it, so a speed violation is logged as the fault it is)
-            what = "heading below margin" if predicted else "violated"
-            self.reasons.append(f"rule {rid} {what} ({value:.2f})")
-            self.interrupt.set()
+    def finish(self) -> dict[str, float]:
+        return {rid: (m.finish() if m.samples else math.nan) for rid, m in self.record.items()}
 
-    def _record_sample(
-        self,
-        t_s: float,
-        state: tuple[float, ...],
-        sig: dict[str, float],
-        verdicts: dict[str, Any],
-    ) -> None:
-        rec = self.recorder
-        assert rec is not None
-        row: list[float] = [
-            t_s,
-            rec.code("mode", self.mode_name),
-            rec.code("phase", self.phase),
-            *state,
-            *(sig.get(s, math.nan) for s in SIGNALS),
-        ]
-        if self.true_state is not None:
-            ts = self.true_state()
-            row += ts
-            if self.true_deriver is not None:
-                tsig = self.true_deriver.step(ts[0], ts[1], ts[3], ts[4])
-                row += [tsig.get(s, math.nan) for s in SIGNALS]
-        elif self.truth is not None:
-            row += [math.nan] * len(SIGNALS)
-        last = self.shield.last
-        row += [self._battery_pct, last.north_m_s, last.east_m_s, last.down_m_s]
-        for rid in self._rule_ids:
-            v = verdicts.get(rid)
-            if v is None:
-                row += [math.nan, math.nan, math.nan]
-            else:
-                row += [v.lower, v.upper, float(STATUS_CODES.index(v.status))]
-        rec.sample(t_s, row)
 
-    async def _monitor(self) -> None:
-        dt = self.cfg.rates.monitor_dt_s
-        next_t = self.clock.now()
-        while True:
-            next_t += dt
-            await self.clock.sleep(max(0.0, next_t - self.clock.now()))
-            if self.fault_injector is not None:
-                self.fault_injector("monitor")
-            if self.monitoring and self.pilot.estimator.ready:
-                self._monitor_step()
+def rescreen(
+    route: Route,
+    t_rel_s: float,
+    view: MapView,
+    cmap: CostMap,
+    mode: ModeRules,
+    served: list[tuple[float, float]],
+    signs_planned: frozenset[tuple[int, int]],
+    screen: bool,
+) -> str | None:
+    """Why the rest of `route` from `t_rel_s` is no longer safe on the belief (None: it is).
 
-    def _rescreen(self) -> None:
-        """Runtime assurance on the map as it grows: the rest of the route, re-screened."""
-        route = self.route
-        if route is None or self.phase != "fly" or self.interrupt.is_set():
-            return
-        traj = route.trajectory
-        t_rel = self.clock.now() - self.pilot.traj_t0
-        k = int(np.searchsorted(traj.t_s, t_rel))
-        if k >= len(traj.t_s) - 2:
-            return
-        ahead = traj.pos_ne_m[k:]
-        free = np.isfinite(self.world.cmap.cost_at(ahead[:, 0], ahead[:, 1]))
-        if route.escape and not free[0]:
-            free = free[int(np.argmax(free)) :] if free.any() else free[:0]  # leaving the buffer
-        if not free.all():
-            self.reasons.append("a newly seen obstacle buffer blocks the route")
-            self.interrupt.set()
-            return
-        rest = dataclasses.replace(
-            traj,
-            t_s=traj.t_s[k:] - traj.t_s[k],
-            pos_ne_m=ahead,
-            vel_ne_m_s=traj.vel_ne_m_s[k:],
-            stops=(),
-        )
-        view = HiddenSigns(self.world.view, self.deriver.served, 1.5)
-        if not self.cfg.planning.screen:
-            return  # the unscreened baseline flies its route as planned
-        if len(view.stop_signs) > self._signs_planned:
-            self.reasons.append("a stop sign came into view")
-            self.interrupt.set()
-            return
-        sig = signals_along(rest, view)
-        if route.escape:
-            sig = out_of_buffer(sig, self.world.mode.clearance_m)
-        for s in self.world.mode.specs:
-            rho = float(robustness(s.formula, sig, traj_dt(traj))[0])
-            if rho < 0:
-                self.reasons.append(f"the rest of the route would violate {s.rule_id} ({rho:.2f})")
-                self.interrupt.set()
-                return
+    Pure: `view` and `cmap` are snapshots. Stop signs are identified by position (cells of
+    0.5 m), so a new sign is noticed even when another one dropped out of view."""
+    traj = route.trajectory
+    k = int(np.searchsorted(traj.t_s, t_rel_s))
+    if k >= len(traj.t_s) - 2:
+        return None
+    ahead = traj.pos_ne_m[k:]
+    free = np.isfinite(cmap.cost_at(ahead[:, 0], ahead[:, 1]))
+    if route.escape and not free[0]:
+        free = free[int(np.argmax(free)) :] if free.any() else free[:0]  # leaving the buffer
+    if not free.all():
+        return "a newly seen obstacle buffer blocks the route"
+    if not screen:
+        return None  # the unscreened baseline flies its route as planned
+    hidden = HiddenSigns(view, served, 1.5)
+    if sign_ids(hidden.stop_signs) - signs_planned:
+        return "a stop sign came into view"
+    rest = dataclasses.replace(
+        traj,
+        t_s=traj.t_s[k:] - traj.t_s[k],
+        pos_ne_m=ahead,
+        vel_ne_m_s=traj.vel_ne_m_s[k:],
+        stops=(),
+    )
+    sig = signals_along(rest, hidden)
+    if route.escape:
+        sig = out_of_buffer(sig, mode.clearance_m)
+    dt = float(traj.t_s[1] - traj.t_s[0]) if len(traj.t_s) > 1 else 0.1
+    for s in mode.specs:
+        rho = float(robustness(s.formula, sig, dt)[0])
+        if rho < 0:
+            return f"the rest of the route would violate {s.rule_id} ({rho:.2f})"
+    return None
 
-    def _clearance_guard(self, est: Any, sp: Any) -> Any:
-        """The obstacle buffer of the rules in force, enforced on every setpoint (the
-        planner keeps a larger one, so in normal flight this never acts)."""
+
+def sign_ids(signs: Any) -> frozenset[tuple[int, int]]:
+    """Stop signs by identity: their positions rounded to 0.5 m cells."""
+    return frozenset((round(n * 2), round(e * 2)) for n, e in signs)
+
+
+class ClearanceGuard:
+    """The obstacle buffer of the rules in force, enforced on every setpoint (the planner
+    keeps a larger one, so in normal flight this never acts)."""
+
+    def __init__(self, cmap: CostMap, clearance_m: float) -> None:
+        self.cmap = cmap
+        self.clearance_m = clearance_m
+        self.events = 0
+
+    def __call__(self, est: Estimate, sp: VelocitySetpoint) -> VelocitySetpoint:
         n, e = est.pos_ned_m[0], est.pos_ned_m[1]
-        cm = self.world.cmap
-        clearance = self.rules.modes[self.mode_name].clearance_m
+        cm = self.cmap
         d0 = float(cm.dist_o_at(np.array([n]), np.array([e]))[0])
-        if not math.isfinite(d0) or d0 > clearance + 1.0:
+        if not math.isfinite(d0) or d0 > self.clearance_m + 1.0:
             return sp  # nothing near: the common case, one lookup
         h = cm.spec.resolution_m
         d = cm.dist_o_at(np.array([n, n + h, n - h, n, n]), np.array([e, e, e, e + h, e - h]))
         grad = ((d[1] - d[2]) / (2 * h), (d[3] - d[4]) / (2 * h))
-        out, changed = clearance_guard(sp, float(d[0]), grad, clearance)
+        out, changed = clearance_guard(sp, float(d[0]), grad, self.clearance_m)
         if changed:
-            self.guard_events += 1
-            if self.guard_events == 1 or self.guard_events % 100 == 0:
-                log.warning("clearance guard", dist_o_m=float(d[0]), events=self.guard_events)
+            self.events += 1
+            if self.events == 1 or self.events % 100 == 0:
+                log.warning("clearance guard", dist_o_m=float(d[0]), events=self.events)
         return out
-
-
-def traj_dt(traj: Any) -> float:
-    return float(traj.t_s[1] - traj.t_s[0]) if len(traj.t_s) > 1 else 0.1

@@ -29,8 +29,12 @@ class Broadcast(Generic[T]):
             q.append(value)
             ev.set()
 
-    async def subscribe(self) -> AsyncIterator[T]:
+    async def subscribe(self, latest: bool = False) -> AsyncIterator[T]:
+        """Every value from now on; with `latest`, the last one published first (for
+        state-like streams published on change, such as PX4's status)."""
         q: deque[T] = deque(maxlen=self.maxlen)
+        if latest and self.last is not None:
+            q.append(self.last)
         ev = asyncio.Event()
         entry = (q, ev)
         self._subs.append(entry)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import asyncio
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -40,8 +40,20 @@ def run(
     config: Annotated[Path, typer.Option(help="agent config")] = DEFAULT_CONFIG,
     goal: Annotated[str | None, typer.Option(help="NORTH,EAST in m from home")] = None,
     out: Annotated[Path | None, typer.Option(help="flight record folder")] = None,
+    resume_airborne: Annotated[
+        bool,
+        typer.Option(
+            "--resume-airborne",
+            help="take over a vehicle already in the air (otherwise refused: exit 3)",
+        ),
+    ] = False,
 ) -> None:
-    """Fly a real vehicle or PX4 SITL (MAVSDK on the config's connection URL)."""
+    """Fly a real vehicle or PX4 SITL (MAVSDK on the config's connection URL).
+
+    Exit status: 0 landed at the goal; 2 the mission ended with PX4 reporting the vehicle
+    landed, short of the goal; 3 refused: the vehicle was armed or airborne (nothing was
+    commanded); 1 anything else (an error, or PX4 never reported landed). The systemd unit
+    restarts only on 1 (and on its watchdog), never on 2 or 3."""
     from .evaluation import load_record
     from .evaluation.report import write_report
     from .link import VehicleError
@@ -53,13 +65,22 @@ def run(
     target = _goal(goal) or cfg.goal_north_east_m
     rec = record_dir_for(cfg, out)
     try:
-        outcome = asyncio.run(run_agent(cfg, rules, target, rec))
+        outcome = asyncio.run(run_agent(cfg, rules, target, rec, resume_airborne=resume_airborne))
     except (VehicleError, OSError) as e:
         typer.echo(f"error: {type(e).__name__}: {e}", err=True)
         raise typer.Exit(1) from None
     summ = write_report(load_record(rec), rules)
     typer.echo(json.dumps({"record": str(rec), **_brief(summ), "reason": outcome.reason}))
-    raise typer.Exit(0 if outcome.goal_reached else 1)
+    raise typer.Exit(exit_code(outcome))
+
+
+def exit_code(outcome: Any) -> int:
+    """0 landed at the goal, 2 landed short of it, 3 refused, 1 otherwise."""
+    if outcome.ok:
+        return 0
+    if outcome.refused:
+        return 3
+    return 2 if outcome.phase == "landed" else 1
 
 
 def _brief(summ: dict[str, object]) -> dict[str, object]:
@@ -107,7 +128,7 @@ def sim(
     summ.update(extra)
     (rec / "summary.json").write_text(json.dumps(summ, indent=2))
     typer.echo(json.dumps({"out": str(rec), **_brief(summ), **extra}, indent=2))
-    raise typer.Exit(0 if outcome.goal_reached and outcome.phase == "landed" else 1)
+    raise typer.Exit(0 if outcome.ok else 1)
 
 
 def report(

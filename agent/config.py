@@ -88,6 +88,22 @@ class ModesConfig(_Section):
 
 class PlanningConfig(_Section):
     screen: bool = True  # screen candidates against the hard STL specs before flying them
+    deadline_s: Positive = 5.0  # a plan not ready by then counts as failed
+    retry_s: Positive = 20.0  # failed plans are retried (hovering) this long, then land
+
+
+class RecoveryConfig(_Section):
+    """Holds, their timeouts and escalations (docs/MISSION.md)."""
+
+    resume_after_s: Positive = 1.0  # state fresh this long after a stale hold: resume
+    stale_land_after_s: Positive = 10.0  # state stale this long: PX4 LAND
+    camera_hold_s: Positive = 20.0  # camera or perception lost this long: land
+    perception_fail_k: Annotated[int, Field(ge=1)] = 5  # consecutive failed frames: lost
+    task_restarts_land: Annotated[int, Field(ge=1)] = 6  # a task restarted this often: land
+    operator_hold_s: Positive = 600.0
+    land_timeout_s: Positive = 120.0  # PX4 not landed/disarmed by then: exit non-zero
+    energy_reserve_s: Annotated[float, Field(ge=0)] = 5.0  # kept above PX4's critical level
+    critical_battery_percent: Annotated[float, Field(ge=0, lt=100)] = 7.0  # PX4 BAT_CRIT_THR
 
 
 class MqttConfig(_Section):
@@ -123,6 +139,7 @@ class AgentConfig(BaseSettings):
     map: MapConfig = MapConfig()
     modes: ModesConfig = ModesConfig()
     planning: PlanningConfig = PlanningConfig()
+    recovery: RecoveryConfig = RecoveryConfig()
     mqtt: MqttConfig = MqttConfig()
     logging: LoggingConfig = LoggingConfig()
 

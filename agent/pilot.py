@@ -1,12 +1,17 @@
-"""The pilot: flies trajectories through any `Vehicle` with the estimator, the shield and
-the stale guards, and always leaves the vehicle holding.
+"""The pilot: one control loop that flies what it is told (a trajectory, a hover point, or
+nothing) through the estimator, the stale-estimate guard, the clearance guard and the
+shield, and always leaves the vehicle holding.
 
 Order as MAVSDK's examples: healthy -> arm -> take off -> initial zero setpoint -> offboard.
-While flying, three tasks share one TaskGroup: the control loop (>= 20 Hz, absolute
-schedule), the guard (holds if the control loop or the estimate goes stale), and PX4's
-authority watch (if PX4 leaves offboard by itself, the pilot stops commanding at once and
-reports why; it never re-arms or re-enters offboard on its own). A thread watchdog in the
-vehicle adapter also catches a blocked event loop.
+The control loop (>= 20 Hz, absolute schedule) runs for the pilot's whole life; every
+setpoint, whatever the command (track, hover, hold point), passes the stale-estimate guard
+first: with a state older than `guard.estimate_s` nothing is sent, the watchdog is not fed,
+and `on_stale` is told (the mission then puts PX4 in HOLD: never dead reckoning). PX4 leaving
+offboard by itself is reported through `on_px4_took`; the pilot never re-arms or re-enters
+offboard on its own. A thread watchdog in the vehicle adapter catches a blocked event loop.
+
+`fly()` and `hover()` are the blocking forms for scripts and tests (`safenav fly-square`);
+the agent uses `follow()`, `hover_here()`, `px4_hold()` and `resume_offboard()`.
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from .clock import Clock
-from .control import Shield, StaleGuard, TrackerGains, hold_altitude, hold_position, track
+from .control import Shield, StaleGuard, TrackerGains, hold_position, track
 from .estimation import Estimate, StateEstimator
 from .link import StatusSample, StatusText, Vehicle, VehicleError, VelocitySetpoint
 from .logs import get_logger
@@ -58,6 +63,18 @@ class PilotConfig:
     health_timeout_s: float = 60.0
 
 
+@dataclass(frozen=True)
+class _Track:
+    traj: Trajectory
+    t0: float
+
+
+@dataclass(frozen=True)
+class _HoverAt:
+    north_m: float
+    east_m: float
+
+
 class Pilot:
     """`async with Pilot(vehicle, clock, shield) as p: await p.start(5.0); await p.fly(traj)`"""
 
@@ -76,13 +93,24 @@ class Pilot:
         self.yaw_deg = 0.0
         self.hold_down_m = 0.0
         self.last_control_t = -math.inf
-        self._took: PX4TookControl | None = None
         self.landing = False
+        self.engaged = False  # the agent armed the vehicle or took it over (offboard)
         self.traj: Trajectory | None = None
-        self.hold_ne_m: tuple[float, float] | None = None
-        self.setpoint_guard: Callable[[Estimate, VelocitySetpoint], VelocitySetpoint] | None = None
         self.traj_t0 = 0.0
-        self._interrupted = False
+        self.setpoint_guard: Callable[[Estimate, VelocitySetpoint], VelocitySetpoint] | None = None
+        # the agent's hooks (None: the blocking forms raise into their caller instead)
+        self.on_stale: Callable[[float], None] | None = None
+        self.on_fresh: Callable[[], None] | None = None
+        self.on_route_end: Callable[[float], None] | None = None  # distance off the end
+        self.on_px4_took: Callable[[str, str], None] | None = None
+        self.on_landed: Callable[[str], None] | None = None  # what PX4 reported
+        self.stale_skips = 0  # control periods with no setpoint sent: state stale
+        self._command: _Track | _HoverAt | None = None
+        self._stop_at: tuple[float, float] | None = None
+        self._stale = False
+        self._took: PX4TookControl | None = None
+        self._failure: BaseException | None = None
+        self._done = asyncio.Event()
         self._tasks: list[asyncio.Task[Any]] = []
 
     # -- lifecycle -------------------------------------------------------------------------
@@ -91,6 +119,7 @@ class Pilot:
             asyncio.create_task(self._ingest(), name="pilot-ingest"),
             asyncio.create_task(self._watch_status(), name="pilot-status"),
             asyncio.create_task(self._watch_texts(), name="pilot-texts"),
+            asyncio.create_task(self._control(), name="pilot-control"),
         ]
         return self
 
@@ -107,6 +136,9 @@ class Pilot:
         self.vehicle.stop_watchdog()
         was = self.commanding
         self.commanding = False
+        self._command = None
+        if not self.engaged:
+            return  # the agent never took the vehicle: it commands nothing
         if self._took is not None:
             log.warning("not commanding hold: PX4 has control", reason=self._took.reason)
             return
@@ -135,8 +167,16 @@ class Pilot:
                 log.warning("telemetry rejected", reason=u.reason)
 
     async def _watch_status(self) -> None:
+        in_air = False
         async for st in self.vehicle.statuses():
             prev, self.status = self.status, st
+            if st.armed and st.landed_state == "IN_AIR":
+                in_air = True
+            elif in_air and (not st.armed or st.landed_state == "ON_GROUND"):
+                in_air = False  # only PX4's word counts as landed
+                detail = "disarmed" if not st.armed else "landed (still armed)"
+                if self.on_landed is not None:
+                    self.on_landed(detail)
             if (
                 self.commanding
                 and prev is not None
@@ -146,26 +186,145 @@ class Pilot:
                 reason = self.texts[-1].text if self.texts else "no status text"
                 self._took = PX4TookControl(st.flight_mode, reason)
                 self.commanding = False
-                log.error(
-                    "PX4 left offboard: the agent stops commanding",
-                    mode=st.flight_mode,
-                    reason=reason,
-                )
+                self._command = None
+                self.vehicle.stop_watchdog()
+                log.error("PX4 left offboard: the agent stops commanding", mode=st.flight_mode)
+                if self.on_px4_took is not None:
+                    self.on_px4_took(st.flight_mode, reason)
+                self._fail(self._took)
 
     async def _watch_texts(self) -> None:
         async for t in self.vehicle.status_texts():
             self.texts.append(t)
             log.info("px4 status", severity=t.severity, text=t.text)
 
-    # -- phases ----------------------------------------------------------------------------
+    # -- the control loop ------------------------------------------------------------------
     def estimate(self) -> Estimate:
         if not self.estimator.ready:
             raise StaleHold("no valid telemetry yet")
         return self.estimator.predict_at(self.clock.now())
 
+    def estimate_age_s(self) -> float:
+        return self.clock.now() - self.estimator.t_s if self.estimator.ready else math.inf
+
+    async def _control(self) -> None:
+        period = 1.0 / self.cfg.rate_hz
+        next_t = self.clock.now()
+        while True:
+            next_t = max(next_t + period, self.clock.now())
+            await self.clock.sleep(max(0.0, next_t - self.clock.now()))
+            age = self.estimate_age_s()
+            if self.estimator.ready and age > self.cfg.guard.estimate_s:
+                self._on_stale(age)  # watched whether commanding or not (PX4 may hold)
+                continue
+            if self._stale:
+                self._stale = False
+                log.info("state estimate fresh again")
+                if self.on_fresh is not None:
+                    self.on_fresh()
+            if not self.commanding or self._command is None:
+                continue
+            try:
+                await self._command_step(self._command, self.estimate())
+            except VehicleError as e:
+                self._fail(e)
+
+    def _on_stale(self, age_s: float) -> None:
+        """No setpoint on a stale state: not sent, the watchdog not fed."""
+        if self.commanding:
+            self.stale_skips += 1
+        if self._stale:
+            return
+        self._stale = True
+        log.warning("state estimate stale: no setpoint sent", age_s=round(age_s, 2))
+        if self.on_stale is not None:
+            self.on_stale(age_s)
+        elif self.commanding:
+            self._fail(StaleHold(f"state estimate stale for {age_s:.2f} s"))
+
+    async def _command_step(self, cmd: _Track | _HoverAt, est: Estimate) -> None:
+        if isinstance(cmd, _HoverAt):
+            sp = hold_position(
+                cmd.north_m, cmd.east_m, self.hold_down_m, est, self.cfg.gains, self.yaw_deg
+            )
+            await self._send(sp, est)
+            return
+        now = self.clock.now()
+        traj, t_rel = cmd.traj, now - cmd.t0
+        if any(a <= t_rel < b for a, b in traj.stops):
+            # a full stop (stop sign): once at rest, hold where the vehicle came to rest
+            # instead of pulling it back to the exact stop point (that pull-back is motion)
+            if self._stop_at is None and est.speed_m_s < 0.15:
+                self._stop_at = (est.pos_ned_m[0], est.pos_ned_m[1])
+        else:
+            self._stop_at = None
+        if self._stop_at is not None:
+            n, e = self._stop_at
+            sp = hold_position(n, e, traj.down_m, est, self.cfg.gains, self.yaw_deg)
+        else:
+            sp = track(traj, t_rel, est, self.cfg.gains, self.yaw_deg)
+        await self._send(sp, est)
+        if t_rel >= traj.duration_s:
+            off = float(np.linalg.norm(traj.end_ne_m - np.array(est.pos_ned_m[:2])))
+            settled = off <= self.cfg.arrive_tolerance_m and est.speed_m_s < 0.3
+            if settled or now > cmd.t0 + traj.duration_s + self.cfg.settle_timeout_s:
+                self._route_end(off)
+
+    def _route_end(self, off_m: float) -> None:
+        """The trajectory is flown: hover at its end and tell whoever waits."""
+        est = self.estimate()
+        self._command = _HoverAt(est.pos_ned_m[0], est.pos_ned_m[1])
+        self.traj = None
+        if self.on_route_end is not None:
+            self.on_route_end(off_m)
+        self._done.set()
+
+    async def _send(self, sp: VelocitySetpoint, est: Estimate) -> None:
+        """Clearance guard, shield, send, feed the watchdog, record the interval."""
+        self.shield.govern(est.speed_m_s, 1.0 / self.cfg.rate_hz)
+        if self.setpoint_guard is not None:
+            sp = self.setpoint_guard(est, sp)
+        sp, notes = self.shield.apply(sp, 1.0 / self.cfg.rate_hz)
+        for n in notes:
+            log.debug("shield", change=n)
+        await self.vehicle.set_velocity(sp)
+        self.vehicle.feed_watchdog()
+        self.yaw_deg = sp.yaw_deg
+        sent = self.clock.now()
+        if math.isfinite(self.last_control_t):
+            self.intervals_s.append(sent - self.last_control_t)
+        self.last_control_t = sent
+
+    # -- commands --------------------------------------------------------------------------
+    def follow(self, traj: Trajectory, t0: float | None = None) -> None:
+        """Track `traj` from now (or on the time base `t0`) until it ends (`on_route_end`)."""
+        t0 = self.clock.now() if t0 is None else t0
+        self.traj, self.traj_t0 = traj, t0
+        self._done.clear()
+        self._stop_at = None
+        self._command = _Track(traj, t0)
+
+    def release(self) -> None:
+        """Stay in offboard but send nothing: the caller streams its own setpoints (tests,
+        manual scripts); PX4's offboard-loss failsafe applies if it stops."""
+        self.traj = None
+        self._command = None
+
+    def hover_here(self) -> None:
+        """Hold the point the vehicle stops at from its current speed, altitude held."""
+        self.traj = None
+        if not self.estimator.ready:
+            self._command = None
+            return
+        est = self.estimate()
+        v = np.array(est.vel_ned_m_s[:2])
+        stop = v * float(np.linalg.norm(v)) / (2 * self.shield.limits.max_accel_m_s2)
+        self._command = _HoverAt(est.pos_ned_m[0] + stop[0], est.pos_ned_m[1] + stop[1])
+
     async def start(self, altitude_m: float) -> None:
         """Healthy, armed, at altitude, in offboard with a zero setpoint streaming."""
         await self.vehicle.wait_healthy(self.cfg.health_timeout_s)
+        self.engaged = True
         await self.vehicle.arm()
         await self.vehicle.takeoff(altitude_m)
         t_end = self.clock.now() + 30.0
@@ -176,9 +335,25 @@ class Pilot:
             if self.clock.now() > t_end:
                 raise PilotError(f"did not reach {altitude_m} m within 30 s")
         self.hold_down_m = -altitude_m
+        await self._enter_offboard()
+
+    async def take_over(self) -> None:
+        """Enter offboard holding where the (airborne) vehicle is now, at its altitude."""
+        await self.vehicle.wait_healthy(self.cfg.health_timeout_s)
+        self.hold_down_m = self.estimate().pos_ned_m[2]
+        await self._enter_offboard()
+
+    async def resume_offboard(self) -> None:
+        """Back to offboard after a PX4 hold (the state is fresh again)."""
+        await self._enter_offboard()
+
+    async def _enter_offboard(self) -> None:
+        self.engaged = True
         self._took = None
+        self._failure = None
         await self.vehicle.start_offboard(VelocitySetpoint.zero(self.yaw_deg))
         self.shield.last = VelocitySetpoint.zero(self.yaw_deg)
+        self.hover_here()
         self.commanding = True
         self.last_control_t = self.clock.now()
         self.vehicle.start_watchdog(self.cfg.watchdog_s)
@@ -186,128 +361,57 @@ class Pilot:
         while self.status is None or self.status.flight_mode != "OFFBOARD":
             if self.clock.now() > t_end:
                 raise PilotError("PX4 accepted offboard but does not report it")
-            await self.hover(0.05)
-
-    async def fly(
-        self, traj: Trajectory, interrupt: asyncio.Event | None = None, t0: float | None = None
-    ) -> bool:
-        """Track `traj` from now (or on the time base `t0`, to carry on with a trajectory
-        already being flown) until it ends and the vehicle is at its end (True), or until
-        `interrupt` is set (False: the last setpoint sent is an altitude-holding stop)."""
-        if not self.commanding:
-            raise PilotError("not in offboard: call start() first")
-        t0 = self.clock.now() if t0 is None else t0
-        self.traj, self.traj_t0 = traj, t0
-        self.hold_ne_m = None
-        done = asyncio.Event()
-        self._interrupted = False
-        try:
-            async with asyncio.TaskGroup() as tg:
-                tg.create_task(self._control(traj, t0, done, interrupt), name="pilot-control")
-                tg.create_task(self._guard(done), name="pilot-guard")
-        except* VehicleError as eg:
-            err = eg.exceptions[0]
-            await self.safe_hold(str(err))
-            raise err from None
-        return not self._interrupted
-
-    async def _control(
-        self, traj: Trajectory, t0: float, done: asyncio.Event, interrupt: asyncio.Event | None
-    ) -> None:
-        period = 1.0 / self.cfg.rate_hz
-        next_t = self.clock.now()
-        settle_deadline = t0 + traj.duration_s + self.cfg.settle_timeout_s
-        stop_at: tuple[float, float] | None = None
-        while True:
-            if self._took is not None:
-                raise self._took
-            now = self.clock.now()
-            est = self.estimate()
-            if interrupt is not None and interrupt.is_set():
-                await self._send(hold_altitude(self.hold_down_m, est, self.cfg.gains, self.yaw_deg))
-                self._interrupted = True
-                done.set()
-                return
-            t_rel = now - t0
-            if any(a <= t_rel < b for a, b in traj.stops):
-                # a full stop (stop sign): once at rest, hold where the vehicle came to rest
-                # instead of pulling it back to the exact stop point (that pull-back is
-                # motion, and "stopped" means no motion)
-                if stop_at is None and est.speed_m_s < 0.15:
-                    stop_at = (est.pos_ned_m[0], est.pos_ned_m[1])
-            else:
-                stop_at = None
-            if stop_at is not None:
-                sp = hold_position(*stop_at, traj.down_m, est, self.cfg.gains, self.yaw_deg)
-            else:
-                sp = track(traj, t_rel, est, self.cfg.gains, self.yaw_deg)
-            await self._send(sp)
-            if t_rel >= traj.duration_s:
-                off = float(np.linalg.norm(traj.end_ne_m - np.array(est.pos_ned_m[:2])))
-                if off <= self.cfg.arrive_tolerance_m and est.speed_m_s < 0.3:
-                    done.set()
-                    return
-                if now > settle_deadline:
-                    raise PilotError(f"did not settle at the trajectory end ({off:.2f} m off)")
-            next_t += period
-            await self.clock.sleep(max(0.0, next_t - self.clock.now()))
-
-    async def _guard(self, done: asyncio.Event) -> None:
-        while not done.is_set():
             await self.clock.sleep(0.05)
-            if self._took is not None:
-                raise self._took
-            now = self.clock.now()
-            reason = self.cfg.guard.check(now, self.last_control_t, self.estimator.t_s)
-            if reason is not None:
-                raise StaleHold(reason)
 
-    async def _send(self, sp: VelocitySetpoint) -> None:
-        """Guard, shield, send, feed the watchdog, and record the interval since the last
-        send. `setpoint_guard` (set by the runtime: the clearance guard on its map) sees the
-        setpoint before the shield."""
-        if self.estimator.ready:
-            est = self.estimate()
-            if self.commanding:
-                self.shield.govern(est.speed_m_s, 1.0 / self.cfg.rate_hz)
-            if self.setpoint_guard is not None:
-                sp = self.setpoint_guard(est, sp)
-        sp, notes = self.shield.apply(sp, 1.0 / self.cfg.rate_hz)
-        for n in notes:
-            log.debug("shield", change=n)
-        await self.vehicle.set_velocity(sp)
-        self.vehicle.feed_watchdog()
-        self.yaw_deg = sp.yaw_deg
-        sent = self.clock.now()
-        if math.isfinite(self.last_control_t) and self.commanding:
-            self.intervals_s.append(sent - self.last_control_t)
-        self.last_control_t = sent
-
-    async def hover(self, seconds: float) -> None:
-        """Hold position in offboard: the point where the vehicle was when the hold began
-        (kept across consecutive hover calls until the next `fly`), altitude held."""
-        period = 1.0 / self.cfg.rate_hz
-        t_end = self.clock.now() + seconds
-        next_t = self.clock.now()
-        while self.clock.now() < t_end:
-            if self._took is not None:
-                raise self._took
-            est = self.estimate()
-            if self.hold_ne_m is None:
-                # the point the vehicle stops at from its current speed (no overshoot back)
-                v = np.array(est.vel_ned_m_s[:2])
-                stop = v * float(np.linalg.norm(v)) / (2 * self.shield.limits.max_accel_m_s2)
-                self.hold_ne_m = (est.pos_ned_m[0] + stop[0], est.pos_ned_m[1] + stop[1])
-            n, e = self.hold_ne_m
-            await self._send(
-                hold_position(n, e, self.hold_down_m, est, self.cfg.gains, self.yaw_deg)
-            )
-            next_t += period
-            await self.clock.sleep(max(0.0, next_t - self.clock.now()))
+    async def px4_hold(self, reason: str) -> None:
+        """Stop commanding and let PX4 hold on its own estimator."""
+        await self.safe_hold(reason)
 
     async def land(self) -> None:
         """Hand over to PX4's LAND; from then on the pilot commands nothing."""
         self.vehicle.stop_watchdog()
         self.commanding = False
+        self._command = None
         await self.vehicle.land()
         self.landing = True
+
+    # -- blocking forms --------------------------------------------------------------------
+    def _fail(self, err: BaseException) -> None:
+        self._failure = err
+        self._done.set()
+
+    def _raise_failure(self) -> None:
+        if self._took is not None:
+            raise self._took
+        if self._failure is not None:
+            raise self._failure
+
+    async def fly(self, traj: Trajectory) -> bool:
+        """Track `traj` until the vehicle is at its end (True); a stale state or PX4 taking
+        control holds and raises."""
+        if not self.commanding:
+            raise PilotError("not in offboard: call start() first")
+        self._failure = None
+        self.follow(traj)
+        await self._done.wait()
+        if self._failure is not None:
+            await self.safe_hold(str(self._failure))
+        self._raise_failure()
+        return True
+
+    async def hover(self, seconds: float) -> None:
+        """Hold position in offboard for `seconds` (raises like `fly`)."""
+        if not self.commanding:
+            self._raise_failure()
+            raise PilotError("not in offboard: call start() first")
+        if not isinstance(self._command, _HoverAt):
+            self.hover_here()
+        self._failure = None
+        self._done.clear()
+        try:
+            await asyncio.wait_for(self._done.wait(), seconds)
+        except TimeoutError:
+            return
+        if self._failure is not None:
+            await self.safe_hold(str(self._failure))
+        self._raise_failure()

@@ -1,24 +1,21 @@
-"""The agent: one asyncio TaskGroup joining the flight link, perception, mapping, planning,
-online STL monitoring, modes, the ground link and the service watchdog.
+"""The agent's asyncio shell around the pure mission (`agent.mission.step`).
 
-Tasks (named as below in logs):
-  mission     phases connect -> health -> arm/takeoff -> plan -> fly -> (replan | mode
-              switch | hold) -> land, through the `Pilot` (control loop >= 20 Hz, shield,
-              stale guards); safety-critical: if it fails the agent holds and stops
-  perception  frame -> segmenter (worker thread when `offload`) -> world model update ->
-              re-screen the remaining route on the new belief (runtime assurance)
-  monitor     every `monitor_dt_s`: state estimate -> STL signals -> online monitors of the
-              active mode -> flight record; violations and predicted violations -> replan
-  battery     battery telemetry and PX4's warning -> mode manager (debounce, hysteresis)
-  attitude    latest yaw for the camera pose
-  groundlink  MQTT (optional); broker loss never reaches flight; its validated commands
-              (mode, goal, hold, resume, land) arrive through `apply_command`
+Tasks only turn inputs into mission events on one bounded queue; one loop feeds `step` and
+executes the actions it returns (`agent/runtime_actions.py`). Tasks, named as in the logs:
+  mission     the loop: events -> `step` -> actions (safety-critical: if it fails, hold)
+  control     the pilot's control loop: every setpoint through the stale-estimate guard
+  perception  frame -> segmenter (worker thread) -> world model (world thread) -> events
+              PerceptionOk/Failed, CameraLost/Back; re-screening of the route -> RouteBlocked
+  monitor     every `monitor_dt_s`: signals -> online monitors -> record row; RuleViolated,
+              RulePredicted
+  battery     battery telemetry -> mode manager -> ModeSwitchRequested; energy -> EnergyShort
+  status      PX4's status -> PX4TookControl, Landed (only what PX4 reports)
+  ticker      Tick every 0.1 s (timeouts, deadlines, escalations live in the mission)
+  groundlink  MQTT (optional): validated commands -> Command / ModeSwitchRequested
   heartbeat   systemd WATCHDOG=1 while the control loop is alive
-Non-critical tasks are restarted with backoff when they fail. Stages pass frozen values
-(estimates, routes, mode switches) through attributes that hold only the latest value.
-Every exit path, including SIGTERM and a crashed task, ends in `Pilot.safe_hold`, unless
-PX4 has taken control or is landing. The monitor task, the re-screening and the clearance
-guard are in `agent/assurance.py`.
+Non-critical tasks are restarted with backoff; each failure is a `TaskFailed` event (the
+mission escalates repeated restarts). Every exit path, SIGTERM and a crashed task included,
+ends in `Pilot.safe_hold` unless PX4 has control or is landing.
 """
 
 from __future__ import annotations
@@ -26,33 +23,33 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-import time
+from collections import deque
 from collections.abc import Awaitable, Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 
-from .assurance import Assurance
+from . import mission as M
 from .clock import Clock, LoopClock
 from .config import AgentConfig
-from .control import Shield, ShieldLimits
-from .evaluation.record import STATUS_CODES, Recorder
+from .flight import Flight, open_recorder
 from .link import Vehicle, VehicleError
 from .logs import get_logger
 from .mapping.camera_model import Pose
+from .mission import energy
+from .mission.machine import MissionParams, MissionState, initial_state, phase_name
 from .modes import NORMAL, ModeManager, ModePolicy, ModeSwitch
 from .perception.segmenter import Segmenter
-from .pilot import Pilot, PilotConfig
+from .pilot import Pilot
 from .planning.problem import PlanningError
-from .planning.route import HiddenSigns, Route, RouteSettings, plan_route
+from .record_sink import RecordSink
 from .rules import RuleSet
 from .sdnotify import Notifier, watchdog_period_s
-from .signals import SIGNAL_NAMES as SIGNALS
-from .signals import MapView, SignalDeriver
-from .stl import OnlineMonitor
-from .world_model import WorldModel, plan_margin_m
+from .signals import MapView
+from .world_model import WorldModel
 
 log = get_logger("runtime")
 
@@ -67,8 +64,12 @@ PHASES = (
     "land",
     "landed",
     "failed",
+    "px4",
 )
 STATE = ("north_m", "east_m", "down_m", "north_m_s", "east_m_s", "down_m_s")
+QUEUE_SIZE = 1024
+LAND_SPEED_M_S = 0.7  # PX4's MPC_LAND_SPEED default
+STATUS_SETTLE_S = 1.5  # PX4 heartbeats (armed, mode) come at 1 Hz
 
 
 class FrameFeed(Protocol):
@@ -83,13 +84,12 @@ TrueState = Callable[[], tuple[float, float, float, float, float, float]]
 
 @dataclass(frozen=True)
 class RuntimeOptions:
-    offload: bool = True  # model inference and planning in worker threads (real time)
-    mission_timeout_s: float = 900.0
+    offload: bool = True  # model inference, world model, planning, records off the loop
     assurance_margin: float = 0.1  # an online upper bound below this is a predicted violation
-    plan_retry_s: float = 20.0  # hold and retry a failed plan this long, then land
-    replan_lead_s: float = 0.15  # a replan in motion starts this far ahead of the vehicle
+    replan_lead_s: float = 0.15  # a carry-on replan starts this far ahead of the vehicle
     arrive_m: float = 1.0
     restart_backoff_s: tuple[float, ...] = (0.5, 1.0, 2.0, 4.0)
+    resume_airborne: bool = False  # take over a vehicle already in the air (operator's flag)
 
 
 @dataclass
@@ -97,12 +97,33 @@ class Outcome:
     goal_reached: bool = False
     phase: str = "connect"
     reason: str = ""
+    ok: bool = False  # landed (PX4 says so) at the goal: the process may exit 0
+    refused: bool = False  # the vehicle was armed or airborne: nothing was commanded
     t_start_s: float = 0.0
     t_end_s: float = 0.0
     mode_switches: list[dict[str, Any]] = field(default_factory=list)
+    record_lost: dict[str, int] = field(default_factory=dict)
+    setpoint_interval_ms: dict[str, float] = field(default_factory=dict)  # p50, p99, max, n
 
 
-class Agent(Assurance):
+def mission_params(cfg: AgentConfig, mission_timeout_s: float = 900.0) -> MissionParams:
+    r, p = cfg.recovery, cfg.planning
+    return MissionParams(
+        plan_deadline_s=p.deadline_s,
+        plan_retry_s=p.retry_s,
+        plan_retry_period_s=1.0 / cfg.rates.planning_hz,
+        resume_after_s=r.resume_after_s,
+        stale_land_after_s=r.stale_land_after_s,
+        camera_hold_s=r.camera_hold_s,
+        perception_fail_k=r.perception_fail_k,
+        task_restarts_land=r.task_restarts_land,
+        operator_hold_s=r.operator_hold_s,
+        mission_timeout_s=mission_timeout_s,
+        land_timeout_s=r.land_timeout_s,
+    )
+
+
+class Agent:
     """`async with Agent(...) as a: outcome = await a.run()`"""
 
     def __init__(
@@ -122,154 +143,137 @@ class Agent(Assurance):
         clock: Clock | None = None,
         meta: dict[str, Any] | None = None,
     ) -> None:
-        self.cfg = cfg
-        self.rules = rules
-        self.vehicle = vehicle
+        self.opt = options or RuntimeOptions()
+        self.clock = clock or LoopClock()
         self.frames = frames
         self.segmenter = segmenter
-        self.goal_ne_m = goal_ne_m
-        self.opt = options or RuntimeOptions()
-        self.truth = truth
-        self.true_state = true_state
         self.notifier = notifier or Notifier(address="")
         self.groundlink = groundlink
-        self.clock = clock or LoopClock()
-        self.world = WorldModel(cfg, rules, NORMAL)
+        self.state: MissionState = initial_state(NORMAL, goal_ne_m, mission_params(cfg))
         m = cfg.modes
         self.modes = ModeManager(
             tuple(rules.modes),
             ModePolicy(m.low_battery_percent, m.dwell_s, m.hysteresis_percent, m.use_px4_warning),
         )
-        self.mode_name = NORMAL  # the mode whose rules the vehicle flies under now
-        self.shield = Shield(ShieldLimits(rules.modes[NORMAL].speed_limit_kph))
-        self.pilot = Pilot(
-            vehicle,
-            self.clock,
-            self.shield,
-            PilotConfig(
-                rate_hz=cfg.rates.control_hz, health_timeout_s=cfg.vehicle.health_timeout_s
-            ),
-        )
-        self.pilot.setpoint_guard = self._clearance_guard
-        self.guard_events = 0
         self.outcome = Outcome()
-        self.phase = "connect"
-        self.route: Route | None = None
-        self.interrupt = asyncio.Event()
-        self.reasons: list[str] = []
-        self.pending_switch: ModeSwitch | None = None
-        self.hold_requested = False
-        self.land_requested = False
-        self.camera_ok = frames is not None
-        self.last_frame_t = -math.inf
-        self.yaw_rad = 0.0
-        self.deriver = SignalDeriver(self.world.view)
-        self.true_deriver = SignalDeriver(truth) if truth is not None else None
-        self.monitors: dict[str, OnlineMonitor] = {}
-        self._statuses: dict[str, str] = {}
-        self.monitoring = False
-        self.recorder: Recorder | None = None
-        self.record_dir = record_dir
-        self.meta = meta or {}
-        self._crashes: dict[str, int] = {}
-        self._battery_pct = math.nan
-        self._signs_planned = 0
-        self._rule_ids: list[str] = []
-        self._hard: set[str] = set()
-        self._predicted: set[str] = set()
-        self._deferred_mode: str | None = None
+        self.events: asyncio.Queue[M.Event] = asyncio.Queue(QUEUE_SIZE)
         self.fault_injector: Callable[[str], None] | None = None  # tests: raise inside a task
+        self._crashes: dict[str, int] = {}
+        self._battery: deque[tuple[float, float]] = deque(maxlen=300)
+        self.battery_pct = math.nan
+        self._energy_posted = False
+        self.yaw_rad = 0.0
+        self.cfg, self.rules, self.vehicle = cfg, rules, vehicle
+        self._world_pool = ThreadPoolExecutor(1, "world") if self.opt.offload else None
+        self.sink = RecordSink(None, False)  # replaced below once the columns are known
+        self.flight = Flight(
+            cfg, rules, vehicle, self.clock, self.opt, self.post, self.event, self.sink,
+            truth, true_state,
+        )  # fmt: skip
+        self._open_record(record_dir, goal_ne_m, meta or {})
 
-    # -- lifecycle -------------------------------------------------------------------------
-    async def __aenter__(self) -> Agent:
-        if self.record_dir is not None:
-            self.recorder = self._open_recorder(self.record_dir)
-        return self
-
-    async def __aexit__(self, *exc: object) -> None:
-        with contextlib.suppress(Exception):
-            await self.pilot.safe_hold("agent exit")
-        self.notifier.stopping("agent stopping")
-        if self.recorder is not None:
-            self._finish_monitors()
-            self.recorder.costmap("end", **self.world.snapshot())
-            self.recorder.event(
-                self.clock.now(),
-                "shield",
-                changes=dict(self.shield.events),
-                clearance_guard=self.guard_events,
-            )
-            self.recorder.event(self.clock.now(), "end", phase=self.phase)
-            self.recorder.close()
-        with contextlib.suppress(Exception):
-            await self.vehicle.close()
-
-    def _open_recorder(self, path: Path) -> Recorder:
-        ids = sorted({s.rule_id for m in self.rules.modes.values() for s in (*m.specs, *m.soft)})
-        cols = ["t_s", "mode", "phase", *STATE, *SIGNALS]
-        if self.true_state is not None:
-            cols += [f"true_{c}" for c in STATE]
-        if self.truth is not None:
-            cols += [f"true_{s}" for s in SIGNALS]
-        cols += ["battery_percent", "setpoint_north_m_s", "setpoint_east_m_s", "setpoint_down_m_s"]
-        for r in ids:
-            cols += [f"rho_lo:{r}", f"rho_hi:{r}", f"status:{r}"]
-        codes: dict[str, tuple[str, ...]] = {"mode": tuple(self.rules.modes), "phase": PHASES}
-        codes.update({f"status:{r}": STATUS_CODES for r in ids})
-        meta = {
-            "rules_file": str(self.rules.path),
-            "goal_ne_m": self.goal_ne_m,
+    def _open_record(
+        self, path: Path | None, goal: tuple[float, float] | None, meta: dict[str, Any]
+    ) -> None:
+        if path is None:
+            return  # no record: the sink drops everything
+        cols, codes = self.flight.columns()
+        rules = self.rules
+        header = {
+            "rules_file": str(rules.path),
+            "goal_ne_m": goal,
             "vehicle_id": self.cfg.vehicle.vehicle_id,
             "rules": {
                 name: {
                     s.rule_id: {"formula": s.formula_text, "kind": s.kind, "priority": s.priority}
                     for s in (*m.specs, *m.soft)
                 }
-                for name, m in self.rules.modes.items()
+                for name, m in rules.modes.items()
             },
-            "started_unix_s": time.time(),
             "clock_t0_s": self.clock.now(),
-            **self.meta,
+            **meta,
         }
-        self._rule_ids = ids
-        self._cols = cols
-        return Recorder(path, cols, codes, self.cfg.rates.monitor_dt_s, meta)
+        opener = open_recorder(path, cols, codes, self.cfg.rates.monitor_dt_s, header)
+        self.sink = RecordSink(opener, threaded=self.opt.offload)
+        self.flight.sink = self.sink
+
+    def _close_record(self) -> None:
+        f = self.flight
+        f.finish_monitors()
+        self.sink.costmap("end", _snapshot_of(f.world))
+        self.sink.event(
+            self.clock.now(),
+            "shield",
+            changes=dict(f.shield.events),
+            clearance_guard=f.guard.events,
+            stale_skips=self.pilot.stale_skips,
+        )
+        self.sink.close(self.clock.now(), phase=self.phase)
+
+    @property
+    def pilot(self) -> Pilot:
+        return self.flight.pilot
+
+    @property
+    def world(self) -> WorldModel:
+        return self.flight.world
+
+    # -- views for callers and tests -------------------------------------------------------
+    @property
+    def phase(self) -> str:
+        return phase_name(self.state)
+
+    @property
+    def goal_ne_m(self) -> tuple[float, float] | None:
+        return self.state.goal_ne_m
+
+    def post(self, ev: M.Event) -> None:
+        """Queue an event for the mission (from any task on the loop)."""
+        try:
+            self.events.put_nowait(ev)
+        except asyncio.QueueFull:
+            if isinstance(ev, M.Tick):
+                return  # the next tick comes soon; never drop anything else
+            raise RuntimeError(f"mission event queue full ({QUEUE_SIZE}): {ev!r}") from None
 
     def event(self, kind: str, **fields: Any) -> None:
         t = self.clock.now()
         log.info(kind.replace("_", " "), **{k: v for k, v in fields.items() if k != "path"})
-        if self.recorder is not None:
-            self.recorder.event(t, kind, **fields)
+        self.sink.event(t, kind, **fields)
         if self.groundlink is not None:
             self.groundlink.publish_event({"t_s": t, "kind": kind, **fields})
 
-    def set_phase(self, phase: str, reason: str) -> None:
-        if phase == self.phase:
-            return
-        self.event("phase", from_phase=self.phase, to_phase=phase, reason=reason)
-        self.phase = phase
-        self.outcome.phase = phase
-        self.notifier.status(f"{phase}: {reason}")
+    # -- lifecycle -------------------------------------------------------------------------
+    async def __aenter__(self) -> Agent:
+        return self
 
-    # -- run -------------------------------------------------------------------------------
+    async def __aexit__(self, *exc: object) -> None:
+        with contextlib.suppress(Exception):
+            await self.pilot.safe_hold("agent exit")
+        self.notifier.stopping("agent stopping")
+        self._close_record()
+        if self._world_pool is not None:
+            self._world_pool.shutdown(wait=False, cancel_futures=True)
+        with contextlib.suppress(Exception):
+            await self.vehicle.close()
+
     async def run(self) -> Outcome:
         self.outcome.t_start_s = self.clock.now()
-        mission: asyncio.Task[None] | None = None
         try:
-            async with asyncio.TaskGroup() as tg:
+            async with self.pilot, asyncio.TaskGroup() as tg:
                 mission = tg.create_task(self._mission(), name="mission")
-                background = [
-                    ("perception", self._perception, True),
-                    ("monitor", self._monitor, True),
-                    ("battery", self._battery, True),
-                    ("attitude", self._attitude, True),
-                    ("heartbeat", self._heartbeat, True),
+                background: list[tuple[str, Callable[[], Awaitable[None]]]] = [
+                    ("perception", self._perception),
+                    ("monitor", self._monitor),
+                    ("battery", self._battery_task),
+                    ("attitude", self._attitude),
+                    ("heartbeat", self._heartbeat),
+                    ("ticker", self._ticker),
                 ]
                 if self.groundlink is not None:
-                    background.append(("groundlink", self.groundlink.run, True))
+                    background.append(("groundlink", self.groundlink.run))
                 tasks = [
-                    tg.create_task(self._supervised(name, fn), name=name)
-                    for name, fn, _ in background
+                    tg.create_task(self._supervised(name, fn), name=name) for name, fn in background
                 ]
                 await mission
                 for t in tasks:
@@ -277,14 +281,26 @@ class Agent(Assurance):
         except* (VehicleError, PlanningError, RuntimeError, ValueError) as eg:
             err = eg.exceptions[0]
             self.outcome.reason = f"{type(err).__name__}: {err}"
-            self.set_phase("failed", self.outcome.reason)
+            self.outcome.phase = "failed"
+            self.event(
+                "phase", from_phase=self.phase, to_phase="failed", reason=self.outcome.reason
+            )
             log.error("mission failed", error=self.outcome.reason)
             await self.pilot.safe_hold(self.outcome.reason)
         self.outcome.t_end_s = self.clock.now()
+        self.outcome.record_lost = dict(self.sink.lost)
+        iv = np.array(self.pilot.intervals_s) * 1000.0
+        if len(iv):
+            self.outcome.setpoint_interval_ms = {
+                "p50": float(np.median(iv)),
+                "p99": float(np.percentile(iv, 99)),
+                "max": float(iv.max()),
+                "n": float(len(iv)),
+            }
         return self.outcome
 
     async def _supervised(self, name: str, fn: Callable[[], Awaitable[None]]) -> None:
-        """Restart a non-critical task with backoff when it fails (logged, recorded)."""
+        """Restart a non-critical task with backoff when it fails (a `TaskFailed` event)."""
         backoff = self.opt.restart_backoff_s
         while True:
             try:
@@ -293,219 +309,85 @@ class Agent(Assurance):
             except asyncio.CancelledError:
                 raise
             except Exception as e:
-                n = self._crashes.get(name, 0)
-                self._crashes[name] = n + 1
-                delay = backoff[min(n, len(backoff) - 1)]
-                self.event(
-                    "task_failed", task=name, error=f"{type(e).__name__}: {e}", restart_s=delay
-                )
+                n = self._crashes.get(name, 0) + 1
+                self._crashes[name] = n
+                delay = backoff[min(n - 1, len(backoff) - 1)]
+                error = f"{type(e).__name__}: {e}"
+                self.event("task_failed", task=name, error=error, restart_s=delay)
+                self.post(M.TaskFailed(name, n, error))
+                if name == "perception":
+                    self.post(M.PerceptionFailed(error))
                 await self.clock.sleep(delay)
 
-    # -- mission ---------------------------------------------------------------------------
+    # -- the mission loop ------------------------------------------------------------------
     async def _mission(self) -> None:
-        async with self.pilot:
-            self.set_phase("health", "connected")
-            await self.vehicle.wait_healthy(self.cfg.vehicle.health_timeout_s)
-            self.notifier.ready("connected and healthy")
-            while self.goal_ne_m is None:
-                await self.clock.sleep(0.2)  # a goal may come from the ground link
-            self.set_phase("takeoff", f"goal {self.goal_ne_m}")
-            await self.pilot.start(self.cfg.vehicle.takeoff_altitude_m)
-            self.monitoring = True
-            self._start_monitors()
-            await self._wait_for_camera(3.0)
-            route = await self._plan("initial")
-            await self._fly(route)
-            self.monitoring = False
-            self._finish_monitors()
-            self.set_phase("land", "at goal" if self.outcome.goal_reached else self.outcome.reason)
-            await self.pilot.land()
-            t_end = self.clock.now() + 60.0
-            while self.clock.now() < t_end:
-                st = self.pilot.status
-                if st is not None and st.landed_state == "ON_GROUND" and not st.armed:
-                    break
-                await self.clock.sleep(0.2)
-            self.set_phase("landed", "disarmed on the ground")
-
-    async def _fly(self, route: Route | None) -> None:
-        """Fly routes until the goal is reached, the operator lands, or planning gives up."""
-        t_end = self.clock.now() + self.opt.mission_timeout_s
-        while route is not None:
-            if self.clock.now() > t_end:
-                self.outcome.reason = "mission timeout"
-                return
-            self.route = route
-            self.set_phase("fly", "route screened")
-            sw = self.outcome.mode_switches[-1] if self.outcome.mode_switches else None
-            if sw is not None and sw["latency_s"] is None:
-                now = self.clock.now()  # the new mode's plan starts flying now
-                sw["latency_s"] = now - sw["t_s"]
-                sw["since_crossing_s"] = now - sw["crossing_t_s"]
-                self.event(
-                    "mode_switched",
-                    **{("trigger_t_s" if k == "t_s" else k): v for k, v in sw.items()},
-                )
-            done = await self.pilot.fly(route.trajectory, self.interrupt)
-            est = self.pilot.estimate()
-            if done:
-                assert self.goal_ne_m is not None
-                off = math.dist(est.pos_ned_m[:2], self.goal_ne_m)
-                if off <= self.opt.arrive_m:
-                    self.outcome.goal_reached = True
-                    self.outcome.reason = "at goal"
-                    return
-                self.reasons.append(f"route ended {off:.1f} m from the goal")
-            reason = "; ".join(dict.fromkeys(self.reasons)) or "interrupted"
-            self.reasons.clear()
-            self.interrupt.clear()
-            moving = None if done else route
-            if self.land_requested:
-                self.outcome.reason = "operator: land"
-                return
-            if self.pending_switch is not None:
-                to = self.pending_switch.to_mode
-                moving = None
-                await self._apply_switch(self.pending_switch)
-                reason = f"mode switch to {to}"
-            if self.hold_requested or not self.camera_ok:
-                moving = None
-                await self._hold_until_clear()
-                if self.land_requested:
-                    self.outcome.reason = "operator: land"
-                    return
-            route = await self._plan(reason, moving)
-
-    async def _hold_until_clear(self) -> None:
-        why = "operator hold" if self.hold_requested else "camera lost"
-        self.set_phase("hold", why)
-        while (self.hold_requested or not self.camera_ok) and not self.land_requested:
-            await self.pilot.hover(0.2)
-        self.interrupt.clear()
-        self.reasons.clear()
-
-    async def _wait_for_camera(self, timeout_s: float) -> None:
-        t_end = self.clock.now() + timeout_s
-        while self.world.frames == 0 and self.clock.now() < t_end:
-            await self.pilot.hover(0.1)
-
-    async def _plan(self, reason: str, moving: Route | None = None) -> Route | None:
-        """Plan and screen a route; retry on failure (holding), then give up (None).
-
-        With `moving`, the vehicle keeps flying that route while the new one is computed
-        (a replan in flight: no stop), and the new route starts where and at the speed the
-        vehicle will be; otherwise it holds position while planning."""
-        self.set_phase("plan" if reason == "initial" else "replan", reason)
-        t_give_up = self.clock.now() + self.opt.plan_retry_s
-        period = 1.0 / self.cfg.rates.control_hz
+        self.notifier.status("health")
+        await self.vehicle.wait_healthy(self.cfg.vehicle.health_timeout_s)
+        self.notifier.ready("connected and healthy")
+        st = await self._first_status()
+        while self.state.goal_ne_m is None:
+            await self.clock.sleep(0.2)  # a goal may come from the ground link
+            while not self.events.empty():  # a goal command, meanwhile
+                self._step(self.events.get_nowait())
+        self.post(M.Preflight(st.armed, st.landed_state != "ON_GROUND", self.opt.resume_airborne))
         while True:
-            est = self.pilot.estimate()
-            n, e = est.pos_ned_m[0], est.pos_ned_m[1]
-            vel = (est.vel_ned_m_s[0], est.vel_ned_m_s[1]) if moving else (0.0, 0.0)
-            lead_s = self.opt.replan_lead_s if moving else 0.0
-            start = (n + vel[0] * lead_s, e + vel[1] * lead_s)
-            assert self.goal_ne_m is not None
-            w0 = time.perf_counter()
-            job = self._route_job(start, self.goal_ne_m, vel)
-            try:
-                if self.opt.offload:
-                    fut = asyncio.get_running_loop().run_in_executor(None, job)
-                    if moving is not None:
-                        ready = asyncio.Event()
-                        fut.add_done_callback(lambda _, ev=ready: ev.set())  # type: ignore[misc]
-                        await self.pilot.fly(moving.trajectory, ready, t0=self.pilot.traj_t0)
-                    while not fut.done():
-                        await self.pilot.hover(period)
-                    route = fut.result()
-                else:
-                    if moving is None:
-                        await self.pilot.hover(period)
-                    route = job()  # the loop blocks: PX4 keeps the last setpoint meanwhile
-                    self.vehicle.feed_watchdog()
-            except PlanningError as e:
-                self.event("plan_failed", reason=reason, error=f"{type(e).__name__}: {e}")
-                if self.clock.now() > t_give_up:
-                    self.outcome.reason = f"no safe plan: {e}"
-                    return None
-                moving = None  # hold while retrying
-                await self.pilot.hover(1.0 / self.cfg.rates.planning_hz)
-                continue
-            plan_ms = (time.perf_counter() - w0) * 1000
-            self._signs_planned = len(
-                HiddenSigns(self.world.view, self.deriver.served, 1.5).stop_signs
-            )
-            self._record_plan(route, reason, plan_ms)
-            return route
+            ev = await self.events.get()
+            if await self._step_and_act(ev):
+                return
 
-    def _route_job(
-        self,
-        start: tuple[float, float],
-        goal: tuple[float, float],
-        vel: tuple[float, float] = (0.0, 0.0),
-    ) -> Callable[[], Route]:
-        mode = self.world.mode
-        cm = self.world.cmap
-        view = self.world.view
-        served = list(self.deriver.served)
-        limits = ShieldLimits(mode.speed_limit_kph)
-        settings = RouteSettings(
-            speed_m_s=limits.max_horizontal_m_s * 0.85,
-            down_m=-self.cfg.vehicle.takeoff_altitude_m,
-            dt_s=self.cfg.rates.monitor_dt_s,
-            initial_vel_ne_m_s=vel,
-        )
-        origin = (cm.spec.origin_n_m, cm.spec.origin_e_m)
+    async def _first_status(self) -> Any:
+        """PX4's armed and landed state as of now: statuses arrive on change, so wait one
+        heartbeat period (and a half) after health for the last word before deciding."""
+        t_end = self.clock.now() + self.cfg.vehicle.health_timeout_s
+        settle = self.clock.now() + STATUS_SETTLE_S
+        while self.pilot.status is None or self.clock.now() < settle:
+            if self.clock.now() > t_end:
+                raise VehicleError("PX4 reports no status (armed, landed state)")
+            await self.clock.sleep(0.05)
+        return self.pilot.status
 
-        screen = self.cfg.planning.screen
+    def _step(self, ev: M.Event) -> list[M.Action]:
+        before = phase_name(self.state)
+        self.state, actions = M.step(self.state, ev, self.clock.now())
+        after = phase_name(self.state)
+        if after != before:
+            reason = self.state.plan_reason
+            if after in ("land", "landed", "failed", "px4"):
+                reason = self.state.reason
+            elif self.state.holds:
+                reason = "; ".join(h.detail for h in self.state.holds)
+            self.event("phase", from_phase=before, to_phase=after, reason=reason)
+            self.outcome.phase = after
+            self.notifier.status(f"{after}: {reason}")
+        return actions
 
-        def job() -> Route:
-            return plan_route(
-                cm.cost,
-                cm.spec.resolution_m,
-                origin,
-                view,
-                mode,
-                start,
-                goal,
-                settings,
-                served,
-                screen=screen,
-            )
+    async def _step_and_act(self, ev: M.Event) -> bool:
+        """One event through the machine and its actions executed; True when finished."""
+        for a in self._step(ev):
+            if await self.execute(a):
+                return True
+        return False
 
-        return job
+    async def execute(self, a: M.Action) -> bool:
+        """Carry out one action; True when the mission is finished."""
+        if isinstance(a, M.Publish):
+            self.event(a.kind, **a.fields)
+            if a.kind == "refused":
+                self.outcome.refused = True
+            return False
+        if isinstance(a, M.Finish):
+            self.outcome.goal_reached = a.goal_reached
+            self.outcome.reason = a.reason
+            self.outcome.ok = a.ok
+            self.outcome.phase = self.phase
+            self.outcome.mode_switches = self.flight.mode_switches
+            return True
+        if isinstance(a, M.SwitchMode) and self.groundlink is not None:
+            self.groundlink.publish_mode(a.to_mode, a.reason)
+        await self.flight.execute(a, self.state)
+        return False
 
-    def _record_plan(self, route: Route, reason: str, plan_ms: float) -> None:
-        res = route.screening
-        self.event(
-            "replan" if reason != "initial" else "plan",
-            reason=reason,
-            mode=self.mode_name,
-            plan_ms=round(plan_ms, 1),
-            candidates=len(res.candidates),
-            rounds=res.rounds,
-            escape=route.escape,
-            length_m=float(np.linalg.norm(np.diff(route.path, axis=0), axis=1).sum()),
-        )
-        if self.recorder is not None:
-            self.recorder.plan(
-                self.clock.now(),
-                reason,
-                self.mode_name,
-                [
-                    {
-                        "path": c.path,
-                        "classification": c.classification,
-                        "cost": c.cost,
-                        "note": c.note,
-                        "chosen": c is res.best,
-                        "robustness": {r.rule_id: r.robustness for r in c.results},
-                    }
-                    for c in res.candidates
-                ],
-            )
-
-    # -- modes -----------------------------------------------------------------------------
-    def _request_switch(self, sw: ModeSwitch) -> None:
+    def _trigger(self, sw: ModeSwitch) -> None:
         self.event(
             "mode_trigger",
             from_mode=sw.from_mode,
@@ -513,119 +395,165 @@ class Agent(Assurance):
             reason=sw.reason,
             crossing_t_s=sw.crossing_t_s,
         )
-        self.pending_switch = sw
-        self.reasons.append(f"mode switch: {sw.reason}")
-        self.interrupt.set()
+        self.post(M.ModeSwitchRequested(sw.to_mode, sw.reason, sw.t_s, sw.crossing_t_s))
 
-    async def _apply_switch(self, sw: ModeSwitch) -> None:
-        """The paper's procedure: hold, discard specs and cost map, rebuild both for the new
-        mode from the same semantic grid, replan (the caller), resume.
-
-        The new mode's rules apply from the moment they can be met: once the vehicle is
-        below the new speed limit (it slows here) and outside the new, larger obstacle
-        buffer (the new route starts by leaving it; until then the old rules are
-        monitored)."""
-        self.pending_switch = None
-        self.set_phase("hold", f"mode switch to {sw.to_mode}")
-        if self.recorder is not None:
-            self.recorder.costmap(f"before_{sw.to_mode}", **self.world.snapshot())
-        self.world.set_mode(sw.to_mode)
-        self.deriver.view = self.world.view
-        new = self.rules.modes[sw.to_mode]
-        self.shield.set_limits(ShieldLimits(new.speed_limit_kph))
-        t_end = self.clock.now() + 2.0
-        while (
-            self.pilot.estimate().speed_kph > 0.8 * new.speed_limit_kph and self.clock.now() < t_end
-        ):
-            await self.pilot.hover(1.0 / self.cfg.rates.control_hz)
-        self._deferred_mode = sw.to_mode
-        self._maybe_start_mode(self.world.view.dist_o_m(*self.pilot.estimate().pos_ned_m[:2]))
-        self.outcome.mode_switches.append(
-            {
-                "t_s": sw.t_s,
-                "from": sw.from_mode,
-                "to": sw.to_mode,
-                "reason": sw.reason,
-                "crossing_t_s": sw.crossing_t_s,
-                "latency_s": None,  # set when the new plan flies
-            }
-        )
+    def _monitor_step(self) -> None:
+        self.flight.battery_pct = self.battery_pct
+        self.flight.monitor_step(self.state)
         if self.groundlink is not None:
-            self.groundlink.publish_mode(sw.to_mode, sw.reason)
+            est = self.pilot.estimate()
+            n, e, d = est.pos_ned_m
+            mons = self.flight.monitors
+            verdicts = {rid: m.verdict for rid, m in mons.record.items()} if mons else {}
+            self.groundlink.publish_state(
+                {
+                    "t_s": est.t_s,
+                    "mode": self.flight.mode_name,
+                    "phase": self.phase,
+                    "north_m": n,
+                    "east_m": e,
+                    "down_m": d,
+                    "speed_kph": est.speed_kph,
+                },
+                {
+                    rid: {"lower": v.lower, "upper": v.upper, "status": v.status}
+                    for rid, v in verdicts.items()
+                },
+            )
 
-    def _maybe_start_mode(self, dist_o_m: float) -> None:
-        """Hand the monitors over to the deferred mode once its buffer is respected."""
-        mode = self._deferred_mode
-        margin = plan_margin_m(self.world.grid.resolution_m) / 2  # for the belief's error
-        if mode is None or dist_o_m < self.rules.modes[mode].clearance_m + margin:
+    async def _rescreen(self) -> None:
+        """Runtime assurance on the map as it grows: the rest of the route, re-screened on
+        snapshots, off the loop; a reason is a `RouteBlocked` for the route still flown."""
+        job = self.flight.rescreen_job(self.state)
+        if job is None:
             return
-        self._deferred_mode = None
-        self._finish_monitors()
-        self.mode_name = mode
-        self._start_monitors()
-        self.event("rules_active", mode=mode)
+        route = self.flight.route
+        why = await self._in_world(job)
+        if why is not None and self.flight.route is route:
+            self.post(M.RouteBlocked(why))
 
-    # -- perception ------------------------------------------------------------------------
+    # -- input tasks -----------------------------------------------------------------------
+    def _airborne(self) -> bool:
+        return self.state.phase == "flight"
+
     async def _perception(self) -> None:
         if self.frames is None:
             return
         period = 1.0 / self.cfg.rates.perception_hz
         stale_s = self.cfg.camera.stale_after_s
         last_screen = -math.inf
+        lost = False
+        last_fused = self.clock.now()
         while True:
             got = await self.frames.next(period)
             now = self.clock.now()
-            if self.fault_injector is not None:
-                self.fault_injector("perception")
-            if got is None:
-                if self.camera_ok and now - self.last_frame_t > stale_s and self.monitoring:
-                    self.camera_ok = False
-                    self.event("camera_lost", age_s=now - self.last_frame_t)
-                    self.reasons.append("camera lost")
-                    self.interrupt.set()
+            if not self._airborne():
+                last_fused = now  # on the ground or landing: the camera is not needed
                 continue
-            t_frame, image = got
-            if not self.camera_ok:
-                self.event("camera_back", gap_s=now - self.last_frame_t)
-            self.camera_ok = True
-            self.last_frame_t = now
-            if not self.pilot.estimator.ready:
-                continue
-            est = self.pilot.estimator.predict_at(t_frame)
-            if -est.pos_ned_m[2] < 1.0:
-                continue  # on the ground: the camera sees the pad
-            pose = Pose(*est.pos_ned_m, self.yaw_rad)
-            labels = self.world.labels
+            if got is not None:
+                ok = await self._fuse(*got)
+                if ok:
+                    if lost:
+                        lost = False
+                        self.post(M.CameraBack(now - last_fused))
+                    last_fused = self.clock.now()
+                    if now - last_screen >= 1.0 / self.cfg.rates.planning_hz:
+                        last_screen = now
+                        await self._rescreen()
+            if not lost and now - last_fused > stale_s:
+                lost = True
+                self.post(M.CameraLost(now - last_fused))
+
+    async def _fuse(self, t_frame: float, image: np.ndarray) -> bool:
+        """Segment and fuse one frame; False when skipped. Failures are events, not crashes
+        (K of them in a row is perception lost); only a fused frame counts as seen."""
+        if self.fault_injector is not None:
+            self.fault_injector("perception")
+        if not self.pilot.estimator.ready:
+            return False
+        est = self.pilot.estimator.predict_at(t_frame)
+        if -est.pos_ned_m[2] < 1.0:
+            return False  # on the ground: the camera sees the pad
+        pose = Pose(*est.pos_ned_m, self.yaw_rad)
+        labels = self.world.labels
+        try:
             if self.opt.offload:
                 probs = await asyncio.to_thread(self.segmenter.segment, image, labels)
+                await self._in_world(self.world.observe, probs, pose, t_frame)
             else:
                 probs = self.segmenter.segment(image, labels)
-            self.world.observe(probs, pose, t_frame)
-            self.deriver.view = self.world.view
-            if now - last_screen >= 1.0 / self.cfg.rates.planning_hz:
-                last_screen = now
-                self._rescreen()
+                self.world.observe(probs, pose, t_frame)
+        except (ValueError, RuntimeError, OSError, MemoryError) as e:
+            self.post(M.PerceptionFailed(f"{type(e).__name__}: {e}"))
+            return False
+        self.flight.deriver.view = self.world.view
+        self.post(M.PerceptionOk())
+        return True
 
-    # -- telemetry side tasks --------------------------------------------------------------
-    async def _battery(self) -> None:
+    async def _in_world(self, fn: Callable[..., Any], *args: Any) -> Any:
+        """Run on the world thread (one thread: updates and snapshots never interleave)."""
+        if self._world_pool is None:
+            return fn(*args)
+        return await asyncio.get_running_loop().run_in_executor(self._world_pool, fn, *args)
+
+    async def _monitor(self) -> None:
+        dt = self.cfg.rates.monitor_dt_s
+        next_t = self.clock.now()
+        while True:
+            next_t += dt
+            await self.clock.sleep(max(0.0, next_t - self.clock.now()))
+            if self.fault_injector is not None:
+                self.fault_injector("monitor")
+            if self.state.phase in ("flight", "land", "px4") and self.pilot.estimator.ready:
+                self._monitor_step()
+
+    async def _battery_task(self) -> None:
         async for b in self.vehicle.batteries():
             if self.fault_injector is not None:
                 self.fault_injector("battery")
             if not math.isfinite(b.remaining_percent):
                 log.warning("battery sample rejected", value=b.remaining_percent)
                 continue
-            self._battery_pct = b.remaining_percent
-            warning = any("low battery" in t.text.lower() for t in self.pilot.texts)
-            if not self.monitoring or not self.cfg.modes.auto_switch:
+            self.battery_pct = b.remaining_percent
+            self.flight.battery_pct = b.remaining_percent
+            self._battery.append((b.t_s, b.remaining_percent))
+            if not self._airborne() or not self.cfg.modes.auto_switch:
                 continue  # no switch on the ground, while landing, or when disabled
+            warning = any(_px4_low_battery(t.text) for t in self.pilot.texts)
             sw = self.modes.battery(b.t_s, b.remaining_percent, warning)
             if sw is not None:
-                self._request_switch(sw)
+                self._trigger(sw)
+            self._check_energy(b.remaining_percent)
+
+    def _check_energy(self, percent: float) -> None:
+        """In low battery: land before PX4's critical-battery failsafe would have to."""
+        if self._energy_posted or self.state.mode == NORMAL or self.state.goal_ne_m is None:
+            return
+        r = self.cfg.recovery
+        rate = energy.drain_percent_per_s(list(self._battery)[-150:])
+        have = energy.seconds_left(percent, rate, r.critical_battery_percent) - r.energy_reserve_s
+        est = self.pilot.estimate()
+        left = None
+        if self.state.route is not None and self.pilot.traj is not None:
+            left = self.pilot.traj.duration_s - (self.clock.now() - self.pilot.traj_t0)
+        speed = self.rules.modes[self.state.mode].speed_limit_kph / 3.6 * 0.8
+        dist = math.dist(est.pos_ned_m[:2], self.state.goal_ne_m)
+        descent_s = self.cfg.vehicle.takeoff_altitude_m / LAND_SPEED_M_S  # PX4 LAND at the goal
+        need = energy.seconds_to_goal(left, dist, speed) + descent_s
+        if need > have:
+            self._energy_posted = True
+            self.post(M.EnergyShort(need, have))
 
     async def _attitude(self) -> None:
         async for a in self.vehicle.attitudes():
             if math.isfinite(a.yaw_deg):
                 self.yaw_rad = math.radians(a.yaw_deg)
+
+    async def _ticker(self) -> None:
+        while True:
+            await self.clock.sleep(0.1)
+            if self.events.qsize() < 16:
+                self.post(M.Tick())
 
     def apply_command(self, cmd: Any) -> None:
         """A validated, authorised command (`agent.groundlink.Command`)."""
@@ -638,21 +566,11 @@ class Agent(Assurance):
                 self.event("command_rejected", cmd=cmd.cmd, error=str(e))
                 return
             if sw is not None:
-                self._request_switch(sw)
+                self._trigger(sw)
         elif cmd.cmd == "goal":
-            self.goal_ne_m = (cmd.north_m, cmd.east_m)
-            self.reasons.append(f"new goal {self.goal_ne_m}")
-            self.interrupt.set()
-        elif cmd.cmd == "hold":
-            self.hold_requested = True
-            self.reasons.append("operator hold")
-            self.interrupt.set()
-        elif cmd.cmd == "resume":
-            self.hold_requested = False
-        elif cmd.cmd == "land":
-            self.land_requested = True
-            self.reasons.append("operator land")
-            self.interrupt.set()
+            self.post(M.Command("goal", (cmd.north_m, cmd.east_m)))
+        elif cmd.cmd in ("hold", "resume", "land"):
+            self.post(M.Command(cmd.cmd))
 
     async def _heartbeat(self) -> None:
         """WATCHDOG=1 while the control loop is alive: on the ground every period, in
@@ -664,3 +582,15 @@ class Agent(Assurance):
             fresh = self.clock.now() - self.pilot.last_control_t < 1.0
             if not self.pilot.commanding or fresh:
                 self.notifier.watchdog()
+
+
+def _px4_low_battery(text: str) -> bool:
+    """PX4 commander's battery warnings ("Low battery level! ...", "Critical battery level!
+    ...", "Emergency battery level! ..."): the phrase "battery level", not any text that
+    names a battery (e.g. "Preflight: battery unhealthy" is no low-battery warning)."""
+    return "battery level" in text.lower()
+
+
+def _snapshot_of(world: WorldModel) -> Callable[[], dict[str, np.ndarray]]:
+    snap = world.snapshot()
+    return lambda: snap

@@ -67,6 +67,7 @@ async def run_agent(
     out: Path,
     segmenter: Segmenter | None = None,
     meta: dict[str, Any] | None = None,
+    resume_airborne: bool = False,
 ) -> Outcome:
     """Connect, fly, record. SIGTERM/SIGINT cancel the flight, which ends in hold."""
     from .groundlink import GroundLink
@@ -98,7 +99,7 @@ async def run_agent(
             segmenter or make_segmenter(cfg),
             goal_ne_m,
             record_dir=out,
-            options=RuntimeOptions(offload=True),
+            options=RuntimeOptions(offload=True, resume_airborne=resume_airborne),
             notifier=notifier,
             meta=meta,
         )

@@ -27,7 +27,7 @@ class TelemetryHub:
         return self._battery.subscribe()
 
     def statuses(self) -> AsyncIterator[StatusSample]:
-        return self._status.subscribe()
+        return self._status.subscribe(latest=True)
 
     def status_texts(self) -> AsyncIterator[StatusText]:
         return self._texts.subscribe()

@@ -3,6 +3,8 @@ frames and the active mode's cost map derived from it, with the view the STL sig
 
 A mode switch discards the cost map and rebuilds it for the new mode from the same
 semantic grid (the paper's procedure); the grid itself is kept, it is what was seen.
+`view` is an immutable snapshot (cost map and semantic grid of one moment): the planner and
+the re-screening read it while perception fuses the next frame.
 """
 
 from __future__ import annotations
@@ -66,7 +68,7 @@ class WorldModel:
         self.cmap = build_costmap(
             self.grid, self.sgrid.probs, self.sgrid.known, self.params_for(self.mode)
         )
-        self.view = BeliefView(self.cmap, self.sgrid)
+        self.view = BeliefView(self.cmap, self.sgrid.snapshot())
 
     def observe(self, probs: np.ndarray, pose: Pose, t_s: float) -> Window:
         """Fuse one segmented frame taken at `pose`; returns the cells whose cost changed."""
@@ -75,7 +77,7 @@ class WorldModel:
         if win.empty:
             return win
         self.cmap, dirty = update_costmap(self.cmap, self.sgrid.probs, self.sgrid.known, win)
-        self.view = BeliefView(self.cmap, self.sgrid)
+        self.view = BeliefView(self.cmap, self.sgrid.snapshot())
         self.frames += 1
         return dirty
 

@@ -90,7 +90,16 @@ def switch_latency_realtime(scenario: str = "paper") -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as d:
         out = fly_realtime(load_scenario(scenario_path(scenario)), cfg, rules, Path(d), scenario)
     lat = [m["latency_s"] for m in out.mode_switches]
-    return {"realtime_switch_latency_s": lat[0] if lat else None, "realtime_goal": out.goal_reached}
+    iv = out.setpoint_interval_ms
+    return {
+        "realtime_switch_latency_s": lat[0] if lat else None,
+        "realtime_goal": out.goal_reached,
+        # the full agent flying the scenario: every setpoint interval in offboard
+        "realtime_setpoint_interval_ms_p50": iv.get("p50"),
+        "realtime_setpoint_interval_ms_p99": iv.get("p99"),
+        "realtime_setpoint_interval_ms_max": iv.get("max"),
+        "realtime_setpoints": iv.get("n"),
+    }
 
 
 def campaign_throughput(

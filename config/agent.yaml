@@ -52,6 +52,19 @@ modes:
 
 planning:
   screen: true              # screen every candidate against the hard STL specs before flying
+  deadline_s: 5.0           # a plan not ready by then counts as failed (retried, hovering)
+  retry_s: 20.0             # failed plans are retried this long, then the vehicle lands
+
+recovery:                   # holds, their timeouts and escalations (docs/MISSION.md)
+  resume_after_s: 1.0       # after a stale-state PX4 hold: state fresh this long -> resume
+  stale_land_after_s: 10.0  # state stale this long -> PX4 LAND
+  camera_hold_s: 20.0       # camera or perception lost this long -> land
+  perception_fail_k: 5      # consecutive frames that fail segmentation = perception lost
+  task_restarts_land: 6     # a task restarted this often -> land
+  operator_hold_s: 600.0    # an operator hold longer than this -> land
+  land_timeout_s: 120.0     # PX4 not reporting landed/disarmed by then -> exit non-zero
+  energy_reserve_s: 5.0     # low battery: land when the goal (and the descent) is further
+  critical_battery_percent: 7.0  # than the battery lasts to PX4's BAT_CRIT_THR, less the reserve
 
 mqtt:
   enabled: false

@@ -25,7 +25,7 @@ def _scenario_params(scenario: str | None, base: SimParams) -> SimParams:
     if scenario is None:
         return base
     from .dynamics import DynamicsParams
-    from .scenario import load_scenario, scenario_path
+    from .scenario import AGENT_SIDE_FAULTS, load_scenario, scenario_path
 
     sc = load_scenario(scenario_path(scenario))
     base.dynamics = DynamicsParams(
@@ -42,7 +42,7 @@ def _scenario_params(scenario: str | None, base: SimParams) -> SimParams:
     base.faults += [
         Fault(f.kind, f.start_s, f.duration_s, f.magnitude)
         for f in sc.faults
-        if f.kind != "camera_dropout"
+        if f.kind not in AGENT_SIDE_FAULTS
     ]
     return base
 

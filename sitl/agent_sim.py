@@ -46,6 +46,24 @@ class SimFrameFeed:
         return asyncio.get_running_loop().time(), img
 
 
+class CrashingSegmenter:
+    """The harness's `perception_crash` fault: the segmenter raises in the scenario's windows
+    (a model that fails on every frame), otherwise the real one segments."""
+
+    def __init__(self, inner: Segmenter, windows: list[tuple[float, float]]) -> None:
+        self.inner = inner
+        self.name = f"{inner.name} (crashing)"
+        self.windows = windows
+        self.crashes = 0
+
+    def segment(self, image: np.ndarray, labels: tuple[str, ...]) -> np.ndarray:
+        t = asyncio.get_running_loop().time()
+        if any(a <= t < b for a, b in self.windows):
+            self.crashes += 1
+            raise RuntimeError("injected perception crash")
+        return self.inner.segment(image, labels)
+
+
 @dataclass
 class SimRun:
     outcome: Outcome
@@ -116,12 +134,18 @@ async def fly_agent(
             "stop_signs": [(s.ne_m[0], s.ne_m[1]) for s in sc.stop_signs],
         },
     }
+    crashes = [
+        (f.start_s, f.start_s + f.duration_s) for f in sc.faults if f.kind == "perception_crash"
+    ]
+    seg: Segmenter = segmenter or make_segmenter(cfg)
+    if crashes:
+        seg = CrashingSegmenter(seg, crashes)
     agent = Agent(
         cfg,
         rules,
         veh,
         SimFrameFeed(camera),
-        segmenter or make_segmenter(cfg),
+        seg,
         sc.goal_ne_m,
         record_dir=record_dir,
         options=options or RuntimeOptions(offload=False),

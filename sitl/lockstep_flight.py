@@ -39,8 +39,8 @@ from .dynamics import DynamicsParams
 from .inproc import InProcessVehicle
 from .lockstep import run_lockstep
 from .px4 import Fault, SimParams
+from .scenario import AGENT_SIDE_FAULTS, Scenario
 from .scenario import LABELS as SCENE_LABELS
-from .scenario import Scenario
 from .world import Scene, TruthView
 
 
@@ -81,7 +81,7 @@ def vehicle_params(sc: Scenario, seed: int) -> SimParams:
         faults=[
             Fault(f.kind, f.start_s, f.duration_s, f.magnitude)
             for f in sc.faults
-            if f.kind != "camera_dropout"
+            if f.kind not in AGENT_SIDE_FAULTS
         ],
     )
 

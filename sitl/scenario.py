@@ -83,6 +83,10 @@ class Battery(_Strict):
     noise_percent: Annotated[float, Field(ge=0)] = 0.0
 
 
+# faults on the agent's side of the link (camera, segmenter), not the vehicle's
+AGENT_SIDE_FAULTS = ("camera_dropout", "perception_crash")
+
+
 class FaultSpec(_Strict):
     kind: Literal[
         "telemetry_dropout",
@@ -92,6 +96,7 @@ class FaultSpec(_Strict):
         "gust",
         "battery_noise",
         "camera_dropout",
+        "perception_crash",
     ]
     start_s: Annotated[float, Field(ge=0)]
     duration_s: Positive

@@ -3,6 +3,10 @@
 Fusion is a confidence-weighted average per cell: each observation adds weight `w` and the
 cell's old weight first decays by exp(-decay_per_s * dt) (so moving things fade) and is capped
 (so old evidence cannot freeze a cell). Unobserved cells have weight 0: unknown.
+
+Copy on write: an update replaces the arrays instead of writing into them, so a `snapshot()`
+(O(1): it shares the arrays of the moment) never changes; the planner and the re-screening
+work on snapshots while perception keeps fusing frames.
 """
 
 from __future__ import annotations
@@ -52,6 +56,8 @@ class SemanticGrid:
         if self.t_last_s is not None and self.decay_per_s > 0:
             lam = math.exp(-self.decay_per_s * max(0.0, t_s - self.t_last_s))
         self.t_last_s = t_s
+        self.probs = self.probs.copy()  # copy on write: snapshots keep the old arrays
+        self.weight = self.weight.copy()
         sl = obs.window.slices
         W = self.weight[sl]
         P = self.probs[sl]
@@ -65,10 +71,17 @@ class SemanticGrid:
 
     def set_truth(self, label_index: np.ndarray) -> None:
         """Fill the grid with certain labels (tests, and maps known in advance)."""
-        self.probs[:] = 0
+        probs = np.zeros_like(self.probs)
         for k in range(len(self.labels)):
-            self.probs[:, :, k] = label_index == k
-        self.weight[:] = self.max_weight
+            probs[:, :, k] = label_index == k
+        self.probs = probs
+        self.weight = np.full_like(self.weight, self.max_weight)
+
+    def snapshot(self) -> SemanticGrid:
+        """The grid as it is now, unaffected by later updates (shares the arrays)."""
+        snap = SemanticGrid.__new__(SemanticGrid)
+        snap.__dict__.update(self.__dict__)
+        return snap
 
     def probs_at(self, north_m: float, east_m: float) -> np.ndarray:
         i, j = self.spec.cell_of(north_m, east_m)

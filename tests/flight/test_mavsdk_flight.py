@@ -49,6 +49,7 @@ async def test_fly_a_short_path_with_shield_and_guard(sim, vehicle):
 async def test_velocity_sequence_then_hold_on_exit(sim, vehicle):
     async with make_pilot(vehicle) as pilot:
         await pilot.start(3.0)
+        pilot.release()  # this test streams its own setpoints
         for vn in (0.5, 1.0, 0.0):
             t_end = asyncio.get_running_loop().time() + 1.0
             while asyncio.get_running_loop().time() < t_end:

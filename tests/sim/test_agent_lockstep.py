@@ -2,7 +2,6 @@
 
 import asyncio
 import json
-import math
 from pathlib import Path
 from typing import Any
 
@@ -118,27 +117,18 @@ def test_noisy_battery_switches_once(tmp_path: Path) -> None:
     assert len(load_record(tmp_path).events_of("mode_trigger")) == 1
 
 
-def test_telemetry_link_loss_ends_in_hold(tmp_path: Path) -> None:
-    """3 s without telemetry: the agent stops commanding and the vehicle holds (PX4's
-    offboard-loss failsafe or the agent's own stale guard); it never flies blind."""
+def test_telemetry_link_loss_holds_then_resumes(tmp_path: Path) -> None:
+    """3 s with the link down both ways: the agent sends nothing on its stale state and
+    commands HOLD (PX4 holds meanwhile on the offboard-loss failsafe); when telemetry is
+    back the mission resumes and reaches the goal instead of failing."""
     sc = _scenario("short", faults=[Fault(kind="link_loss", start_s=14.0, duration_s=3.0)])
-    modes: list[str] = []
-
-    def setup(agent: Any, veh: Any) -> None:
-        orig = agent.pilot.safe_hold
-
-        async def spy(reason: str) -> None:
-            await orig(reason)
-            modes.append(veh.sim.mode.name)
-
-        agent.pilot.safe_hold = spy
-
-    run = fly_lockstep(sc, CFG, RULES, record_dir=tmp_path, setup=setup)
-    assert run.outcome.phase == "failed"
-    assert "stale" in run.outcome.reason or "PX4" in run.outcome.reason
+    run = fly_lockstep(sc, CFG, RULES, record_dir=tmp_path)
+    assert run.outcome.ok, run.outcome.reason
     rec = load_record(tmp_path)
-    assert rec.events_of("phase")[-1]["to_phase"] == "failed"
-    assert modes and all(m in ("HOLD", "LAND") for m in modes)
+    (stale,) = rec.events_of("estimate_stale")
+    assert 14.0 <= stale["t_s"] - rec.meta["clock_t0_s"] <= 14.0 + 0.5 + 0.2
+    assert rec.events_of("estimate_fresh")
+    _check_flight(tmp_path)
 
 
 def test_cancelled_mid_flight_ends_in_hold(tmp_path: Path) -> None:
@@ -160,7 +150,7 @@ def test_cancelled_mid_flight_ends_in_hold(tmp_path: Path) -> None:
         fly_lockstep(_scenario("short"), CFG, RULES, record_dir=tmp_path, setup=setup)
     sim = seen["veh"].sim
     assert sim.mode.name == "HOLD" and sim.armed
-    assert math.hypot(*sim.state.vel_ned_m_s[:2]) < 1.5  # braking, not flying on
+    assert sim.setpoint_vel == [0.0, 0.0, 0.0]  # the last setpoint was zero velocity
     rec = load_record(tmp_path)  # the record was closed cleanly
     assert not rec.truncated and rec.events[-1]["kind"] == "end"
 

@@ -1,0 +1,448 @@
+"""What the mission's actions do to the world: the pilot, the world model, the planner, the
+rule monitors and the flight record, behind `execute(action)`.
+
+Owned by the runtime shell (`agent/runtime.py`); it reads the mission state it is given and
+reports back only through `post` (mission events), never by setting flags.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import mission as M
+from .assurance import ClearanceGuard, MonitorParams, RuleMonitors, rescreen, sign_ids
+from .clock import Clock
+from .config import AgentConfig
+from .control import Shield, ShieldLimits
+from .evaluation.record import STATUS_CODES, Recorder
+from .link import Vehicle, VehicleError
+from .logs import get_logger
+from .mission.machine import MissionState, phase_name
+from .modes import NORMAL
+from .pilot import Pilot, PilotConfig
+from .planning.problem import PlanningError
+from .planning.route import HiddenSigns, Route, RouteSettings, plan_route
+from .record_sink import RecordSink
+from .rules import RuleSet
+from .signals import SIGNAL_NAMES as SIGNALS
+from .signals import MapView, SignalDeriver
+from .world_model import WorldModel, plan_margin_m
+
+log = get_logger("flight")
+STATE = ("north_m", "east_m", "down_m", "north_m_s", "east_m_s", "down_m_s")
+TrueState = Callable[[], tuple[float, float, float, float, float, float]]
+
+
+@dataclass(frozen=True)
+class FlightParams:
+    """The flight side's own settings, built once from `AgentConfig`."""
+
+    takeoff_altitude_m: float
+    monitor_dt_s: float
+    planning_hz: float
+    screen: bool
+    assurance_margin: float
+    replan_lead_s: float
+    arrive_m: float
+    offload: bool
+
+    @staticmethod
+    def of(cfg: AgentConfig, opt: Any) -> FlightParams:
+        return FlightParams(
+            cfg.vehicle.takeoff_altitude_m,
+            cfg.rates.monitor_dt_s,
+            cfg.rates.planning_hz,
+            cfg.planning.screen,
+            opt.assurance_margin,
+            opt.replan_lead_s,
+            opt.arrive_m,
+            opt.offload,
+        )
+
+
+class Flight:
+    def __init__(
+        self,
+        cfg: AgentConfig,
+        rules: RuleSet,
+        vehicle: Vehicle,
+        clock: Clock,
+        opt: Any,
+        post: Callable[[M.Event], None],
+        publish: Callable[..., None],
+        sink: RecordSink,
+        truth: MapView | None,
+        true_state: TrueState | None,
+    ) -> None:
+        self.p = FlightParams.of(cfg, opt)
+        self.rules = rules
+        self.vehicle = vehicle
+        self.clock = clock
+        self.post = post
+        self.publish = publish
+        self.sink = sink
+        self.truth = truth
+        self.true_state = true_state
+        self.world = WorldModel(cfg, rules, NORMAL)
+        self.shield = Shield(ShieldLimits(rules.modes[NORMAL].speed_limit_kph))
+        self.pilot = Pilot(
+            vehicle,
+            clock,
+            self.shield,
+            PilotConfig(
+                rate_hz=cfg.rates.control_hz, health_timeout_s=cfg.vehicle.health_timeout_s
+            ),
+        )
+        self.guard = ClearanceGuard(self.world.cmap, rules.modes[NORMAL].clearance_m)
+        self.pilot.setpoint_guard = self.guard
+        self.pilot.on_stale = lambda age: post(M.EstimateStale(age))
+        self.pilot.on_fresh = lambda: post(M.EstimateFresh())
+        self.pilot.on_route_end = self._route_end
+        self.pilot.on_px4_took = lambda mode, why: post(M.PX4TookControl(mode, why))
+        self.pilot.on_landed = lambda detail: post(M.Landed(detail))
+        self.deriver = SignalDeriver(self.world.view)
+        self.true_deriver = SignalDeriver(truth) if truth is not None else None
+        self.mode_name = NORMAL  # whose rules are monitored (the new mode's once they can be met)
+        self._deferred: str | None = None
+        self.monitors: RuleMonitors | None = None
+        self.route: Route | None = None
+        self.battery_pct = math.nan
+        self.signs_planned: frozenset[tuple[int, int]] = frozenset()
+        self.mode_switches: list[dict[str, Any]] = []
+        self._jobs: set[asyncio.Task[None]] = set()
+        self.goal_ne_m: tuple[float, float] | None = None  # of the latest plan request
+        self.rule_ids = sorted(
+            {s.rule_id for m in rules.modes.values() for s in (*m.specs, *m.soft)}
+        )
+
+    # -- actions ---------------------------------------------------------------------------
+    async def execute(self, a: M.Action, s: MissionState) -> None:
+        if isinstance(a, M.StartFlight):
+            self._spawn(self._start(self.pilot.start(self.p.takeoff_altitude_m)), "takeoff")
+        elif isinstance(a, M.TakeOver):
+            self._spawn(self._start(self.pilot.take_over()), "take-over")
+        elif isinstance(a, M.Hover):
+            self.route = None
+            if self.monitors is not None:
+                self.monitors.disarm()
+            self.pilot.hover_here()
+        elif isinstance(a, M.Fly):
+            self._fly(a.route)
+        elif isinstance(a, M.PX4Hold):
+            self.route = None
+            await self.pilot.px4_hold(a.reason)
+        elif isinstance(a, M.ResumeOffboard):
+            await self.pilot.resume_offboard()
+        elif isinstance(a, M.Plan):
+            await self._plan(a, s)
+        elif isinstance(a, M.SwitchMode):
+            await self._switch(a)
+        elif isinstance(a, M.Land):
+            self.route = None
+            self._publish_switch(None)  # a switch whose route never flew: latency none
+            await self.pilot.land()
+
+    def _spawn(self, coro: Any, name: str) -> None:
+        """A background job (take-off, a plan) whose failure is logged, never lost."""
+        task = asyncio.get_running_loop().create_task(coro, name=name)
+        self._jobs.add(task)
+
+        def done(t: asyncio.Task[None]) -> None:
+            self._jobs.discard(t)
+            if not t.cancelled() and t.exception() is not None:
+                log.error("job failed", job=name, error=repr(t.exception()))
+
+        task.add_done_callback(done)
+
+    async def _start(self, coro: Any) -> None:
+        """Take off (or take over), then `Airborne`; a failure is a `TakeoffFailed`."""
+        try:
+            await coro
+        except VehicleError as e:
+            self.post(M.TakeoffFailed(f"{type(e).__name__}: {e}"))
+            return
+        self.start_monitors()
+        self.post(M.Airborne())
+
+    def _route_end(self, off_m: float) -> None:
+        goal = self.goal_ne_m
+        if goal is not None:
+            off_m = math.dist(self.pilot.estimate().pos_ned_m[:2], goal)
+        self.post(M.AtGoal() if off_m <= self.p.arrive_m else M.RouteEnded(off_m))
+
+    def _fly(self, route: Route) -> None:
+        t0 = self.clock.now()
+        self.route = route
+        self.pilot.follow(route.trajectory, t0)
+        if self.monitors is not None:
+            self.monitors.rearm()
+        self._publish_switch(t0)
+
+    def _publish_switch(self, t_fly: float | None) -> None:
+        """The `mode_switched` event of the latest switch, once: when the new mode's route
+        flies (`t_fly`: the latency runs to it) or when the mission ends without one."""
+        sw = self.mode_switches[-1] if self.mode_switches else None
+        if sw is None or sw.get("published"):
+            return
+        sw["published"] = True
+        if t_fly is not None:
+            sw["latency_s"] = t_fly - sw["t_s"]
+            sw["since_crossing_s"] = t_fly - sw["crossing_t_s"]
+        fields = {("trigger_t_s" if k == "t_s" else k): v for k, v in sw.items()}
+        fields.pop("published")
+        self.publish("mode_switched", **fields)
+
+    # -- planning --------------------------------------------------------------------------
+    async def _plan(self, a: M.Plan, s: MissionState) -> None:
+        """Plan on a snapshot of the belief; the result is a `PlanReady`/`PlanFailed` event
+        for the request's id (a late result of an old request is discarded by the mission)."""
+        self.goal_ne_m = s.goal_ne_m
+        est = self.pilot.estimate()
+        n, e = est.pos_ned_m[0], est.pos_ned_m[1]
+        moving = a.carry_on and self.route is not None
+        vel = (est.vel_ned_m_s[0], est.vel_ned_m_s[1]) if moving else (0.0, 0.0)
+        lead = self.p.replan_lead_s if moving else 0.0
+        start = (n + vel[0] * lead, e + vel[1] * lead)
+        assert s.goal_ne_m is not None
+        job = self._route_job(start, s.goal_ne_m, vel, a.mode)
+        served = list(self.deriver.served)
+        view = self.world.view
+
+        def done(route: Route | None, err: str | None, ms: float) -> None:
+            if route is None:
+                self.publish("plan_failed", reason=a.reason, error=err)
+                self.post(M.PlanFailed(a.plan_id, err or "planning failed"))
+                return
+            self.signs_planned = sign_ids(HiddenSigns(view, served, 1.5).stop_signs)
+            self._record_plan(route, a, ms)
+            self.post(M.PlanReady(a.plan_id, a.mode, route))
+
+        if not self.p.offload:
+            done(*_timed(job))  # lockstep: the loop blocks, PX4 keeps the last setpoint
+            self.vehicle.feed_watchdog()
+            await asyncio.sleep(0)  # let the loop turn: a lockstep clock charges the compute
+            return
+
+        async def run() -> None:
+            done(*(await asyncio.to_thread(_timed, job)))
+
+        self._spawn(run(), f"plan-{a.plan_id}")
+
+    def _route_job(
+        self, start: tuple[float, float], goal: tuple[float, float], vel: Any, mode_name: str
+    ) -> Callable[[], Route]:
+        mode = self.rules.modes[mode_name]
+        cm, view = self.world.cmap, self.world.view  # immutable snapshots of this moment
+        served = list(self.deriver.served)
+        settings = RouteSettings(
+            speed_m_s=ShieldLimits(mode.speed_limit_kph).max_horizontal_m_s * 0.85,
+            down_m=-self.p.takeoff_altitude_m,
+            dt_s=self.p.monitor_dt_s,
+            initial_vel_ne_m_s=vel,
+        )
+        origin = (cm.spec.origin_n_m, cm.spec.origin_e_m)
+        screen = self.p.screen
+
+        def job() -> Route:
+            return plan_route(
+                cm.cost, cm.spec.resolution_m, origin, view, mode, start, goal, settings,
+                served, screen=screen,
+            )  # fmt: skip
+
+        return job
+
+    def _record_plan(self, route: Route, a: M.Plan, plan_ms: float) -> None:
+        res = route.screening
+        self.publish(
+            "replan" if a.reason != "initial" else "plan",
+            reason=a.reason,
+            mode=a.mode,
+            plan_ms=round(plan_ms, 1),
+            candidates=len(res.candidates),
+            rounds=res.rounds,
+            escape=route.escape,
+            length_m=float(np.linalg.norm(np.diff(route.path, axis=0), axis=1).sum()),
+        )
+        cands = [
+            {
+                "path": c.path,
+                "classification": c.classification,
+                "cost": c.cost,
+                "note": c.note,
+                "chosen": c is res.best,
+                "robustness": {r.rule_id: r.robustness for r in c.results},
+            }
+            for c in res.candidates
+        ]
+        self.sink.plan(self.clock.now(), a.reason, a.mode, cands)
+
+    # -- modes -----------------------------------------------------------------------------
+    async def _switch(self, a: M.SwitchMode) -> None:
+        """The paper's procedure: discard the cost map and rebuild it for the new mode from
+        the same semantic grid; the mission hovers and replans. The new rules are monitored
+        from when they can be met: below the new speed limit (the shield is tightened now)
+        and outside the new buffer (the new route leaves it first)."""
+        world = self.world
+        self.sink.costmap(f"before_{a.to_mode}", _snap(world))
+        if self.p.offload:
+            await asyncio.to_thread(world.set_mode, a.to_mode)
+        else:
+            world.set_mode(a.to_mode)
+        self.deriver.view = world.view
+        new = self.rules.modes[a.to_mode]
+        self.shield.set_limits(ShieldLimits(new.speed_limit_kph))
+        self.guard.cmap = world.cmap
+        self._deferred = a.to_mode
+        self.mode_switches.append(
+            {
+                "t_s": a.trigger_t_s,
+                "from": a.from_mode,
+                "to": a.to_mode,
+                "reason": a.reason,
+                "crossing_t_s": a.crossing_t_s,
+                "applied_t_s": self.clock.now(),
+                "latency_s": None,  # set when the new mode's route flies
+            }
+        )
+
+    def maybe_start_mode(self, dist_o_m: float, speed_kph: float) -> None:
+        """Hand the monitors over to the deferred mode once its rules can be met."""
+        mode = self._deferred
+        if mode is None:
+            return
+        new = self.rules.modes[mode]
+        margin = plan_margin_m(self.world.grid.resolution_m) / 2  # for the belief's error
+        if dist_o_m < new.clearance_m + margin or speed_kph >= new.speed_limit_kph:
+            return
+        self._deferred = None
+        self.finish_monitors()
+        self.mode_name = mode
+        self.start_monitors()
+        self.guard.clearance_m = new.clearance_m
+        self.publish("rules_active", mode=mode)
+
+    # -- monitors and the record -----------------------------------------------------------
+    def start_monitors(self) -> None:
+        mode = self.rules.modes[self.mode_name]
+        params = MonitorParams(
+            self.p.monitor_dt_s, self.p.assurance_margin, self.rules.signal_ranges
+        )
+        self.monitors = RuleMonitors(mode, params)
+        if self.route is not None:
+            self.monitors.rearm()
+
+    def finish_monitors(self) -> None:
+        if self.monitors is None:
+            return
+        self.publish("monitors_finished", mode=self.mode_name, robustness=self.monitors.finish())
+        self.monitors = None
+
+    def monitor_step(self, s: MissionState) -> None:
+        est = self.pilot.estimate()
+        n, e, d = est.pos_ned_m
+        vn, ve, vd = est.vel_ned_m_s
+        self.guard.cmap = self.world.cmap
+        sig = self.deriver.step(n, e, vn, ve)
+        self.maybe_start_mode(sig["dist_o_m"], sig["speed_kph"])
+        verdicts: dict[str, Any] = {}
+        if self.monitors is not None:
+            verdicts, events = self.monitors.update(sig)
+            for rid, value in self.monitors.violations:
+                self.publish("violation", rule=rid, mode=self.mode_name, value=value)
+            self.monitors.violations.clear()
+            if phase_name(s) == "fly":
+                for ev in events:
+                    self.post(ev)
+        self._record_sample(est.t_s, (n, e, d, vn, ve, vd), sig, verdicts, s)
+
+    def _record_sample(
+        self, t_s: float, state: tuple[float, ...], sig: dict[str, float], verdicts: Any, s: Any
+    ) -> None:
+        rec = self.sink
+        row: list[float] = [
+            t_s,
+            rec.code("mode", self.mode_name),
+            rec.code("phase", phase_name(s)),
+            *state,
+            *(sig.get(k, math.nan) for k in SIGNALS),
+        ]
+        if self.true_state is not None:
+            ts = self.true_state()
+            row += ts
+            if self.true_deriver is not None:
+                tsig = self.true_deriver.step(ts[0], ts[1], ts[3], ts[4])
+                row += [tsig.get(k, math.nan) for k in SIGNALS]
+        elif self.truth is not None:
+            row += [math.nan] * len(SIGNALS)
+        last = self.shield.last
+        row += [self.battery_pct, last.north_m_s, last.east_m_s, last.down_m_s]
+        for rid in self.rule_ids:
+            v = verdicts.get(rid)
+            if v is None:
+                row += [math.nan, math.nan, math.nan]
+            else:
+                row += [v.lower, v.upper, float(STATUS_CODES.index(v.status))]
+        rec.sample(t_s, row)
+
+    def rescreen_job(self, s: MissionState) -> Callable[[], str | None] | None:
+        """The re-screening of the rest of the route as a job on snapshots (None: nothing
+        to screen now)."""
+        route = self.route
+        if route is None or phase_name(s) != "fly" or self.pilot.traj is None:
+            return None
+        t_rel = self.clock.now() - self.pilot.traj_t0
+        view, cmap, mode = self.world.view, self.world.cmap, self.world.mode
+        served, planned, screen = list(self.deriver.served), self.signs_planned, self.p.screen
+
+        def job() -> str | None:
+            return rescreen(route, t_rel, view, cmap, mode, served, planned, screen)
+
+        return job
+
+    def columns(self) -> tuple[list[str], dict[str, tuple[str, ...]]]:
+        from .runtime import PHASES
+
+        cols = ["t_s", "mode", "phase", *STATE, *SIGNALS]
+        if self.true_state is not None:
+            cols += [f"true_{c}" for c in STATE]
+        if self.truth is not None:
+            cols += [f"true_{k}" for k in SIGNALS]
+        cols += ["battery_percent", "setpoint_north_m_s", "setpoint_east_m_s", "setpoint_down_m_s"]
+        for r in self.rule_ids:
+            cols += [f"rho_lo:{r}", f"rho_hi:{r}", f"status:{r}"]
+        codes: dict[str, tuple[str, ...]] = {"mode": tuple(self.rules.modes), "phase": PHASES}
+        codes.update({f"status:{r}": STATUS_CODES for r in self.rule_ids})
+        return cols, codes
+
+
+def open_recorder(
+    path: Path,
+    cols: list[str],
+    codes: dict[str, tuple[str, ...]],
+    dt_s: float,
+    meta: dict[str, Any],
+) -> Callable[[], Recorder]:
+    return lambda: Recorder(path, cols, codes, dt_s, {**meta, "started_unix_s": time.time()})
+
+
+def _snap(world: WorldModel) -> Callable[[], dict[str, np.ndarray]]:
+    """The arrays of this moment, compressed later on the writer thread."""
+    snap = world.snapshot()
+    return lambda: snap
+
+
+def _timed(job: Callable[[], Route]) -> tuple[Route | None, str | None, float]:
+    w0 = time.perf_counter()
+    try:
+        route = job()
+    except PlanningError as e:
+        return None, f"{type(e).__name__}: {e}", (time.perf_counter() - w0) * 1000
+    return route, None, (time.perf_counter() - w0) * 1000
