@@ -159,15 +159,24 @@ def evaluate(
     out: Annotated[Path, typer.Option(help="campaign folder")] = Path("out/eval"),
     workers: Annotated[int, typer.Option(help="local worker processes")] = 1,
     dask: Annotated[str | None, typer.Option(help="Dask scheduler, e.g. tcp://host:8786")] = None,
+    faults: Annotated[
+        str | None,
+        typer.Option(help="fault sets: a YAML file (name -> faults) or 'matrix' (built in)"),
+    ] = None,
+    trigger_s: Annotated[
+        float, typer.Option(help="with --faults matrix: the scenario's nominal battery trigger")
+    ] = 28.0,
 ) -> None:
-    """Lockstep trials across seeds and configurations; the paper's comparison table."""
+    """Lockstep trials across seeds, configurations and fault sets; the comparison tables."""
     from .evaluation.campaign import (
         aggregate_results,
         parse_seeds,
         plan_trials,
         run_campaign,
         write_comparison,
+        write_fault_table,
     )
+    from .evaluation.faults import FaultSetError, load_fault_sets, matrix
 
     configs = [str(c) for c in (config or [DEFAULT_CONFIG])]
     for c in configs:
@@ -177,11 +186,23 @@ def evaluate(
     except ValueError as e:
         typer.echo(f"error: --seeds: {e}", err=True)
         raise typer.Exit(2) from None
+    sets = None
+    if faults == "matrix":
+        sets = matrix(trigger_s)
+    elif faults is not None:
+        try:
+            sets = load_fault_sets(faults)
+        except FaultSetError as e:
+            typer.echo(f"error: {e}", err=True)
+            raise typer.Exit(2) from None
     out.mkdir(parents=True, exist_ok=True)
-    trials = plan_trials(scenario, seed_list, configs, out)
+    trials = plan_trials(scenario, seed_list, configs, out, sets)
     results = run_campaign(trials, workers=workers, dask_address=dask)
     agg = aggregate_results(results)
-    write_comparison(agg, out)
+    if sets is not None:
+        write_fault_table(agg, out)
+    else:
+        write_comparison(agg, out)
     typer.echo(
         json.dumps(
             {lab: {k: v for k, v in a.items() if k != "rules"} for lab, a in agg.items()},

@@ -33,6 +33,8 @@ class Trial:
     label: str  # the configuration's name in the comparison
     seed: int
     out: str
+    faults: tuple[tuple[tuple[str, Any], ...], ...] = ()  # added to the scenario's own
+    fault_set: str = ""
 
     @property
     def dir(self) -> Path:
@@ -101,6 +103,11 @@ def run_trial(trial: Trial) -> dict[str, Any]:
     cfg = load_config(trial.config)
     rules = load_rules(cfg.rules_file)
     sc = randomised(load_scenario(scenario_path(trial.scenario)), trial.seed)
+    if trial.faults:
+        from sitl.scenario import FaultSpec
+
+        extra = [FaultSpec(**dict(f)) for f in trial.faults]
+        sc = sc.model_copy(update={"faults": [*sc.faults, *extra]})
     d = trial.dir
     d.mkdir(parents=True, exist_ok=True)
     wall0 = time.perf_counter()
@@ -109,6 +116,8 @@ def run_trial(trial: Trial) -> dict[str, Any]:
     summ.update(
         label=trial.label,
         seed=trial.seed,
+        fault_set=trial.fault_set,
+        faults=[dict(f) for f in trial.faults],
         completed=run.outcome.phase == "landed",
         outcome_reason=run.outcome.reason,
         wall_s=time.perf_counter() - wall0,
@@ -120,14 +129,29 @@ def run_trial(trial: Trial) -> dict[str, Any]:
 
 
 def plan_trials(
-    scenario: str, seeds: Sequence[int], configs: Sequence[str], out: Path
+    scenario: str,
+    seeds: Sequence[int],
+    configs: Sequence[str],
+    out: Path,
+    fault_sets: dict[str, list[dict[str, Any]]] | None = None,
 ) -> list[Trial]:
+    """Trials over configurations x seeds (x fault sets: label `config/fault-set`)."""
     labels = [Path(c).stem for c in configs]
     if len(set(labels)) != len(labels):
         labels = [f"{k}-{lab}" for k, lab in enumerate(labels)]
+    sets = fault_sets or {"": []}
     return [
-        Trial(scenario, str(c), lab, s, str(out))
+        Trial(
+            scenario,
+            str(c),
+            f"{lab}/{name}" if name else lab,
+            s,
+            str(out),
+            tuple(tuple(sorted(f.items())) for f in faults),
+            name,
+        )
         for c, lab in zip(configs, labels, strict=True)
+        for name, faults in sets.items()
         for s in seeds
     ]
 
@@ -232,7 +256,10 @@ def aggregate_results(results: Iterable[dict[str, Any]]) -> dict[str, Any]:
             for sw in r["mode_switches"]
             if sw.get("latency_s") is not None
         ]
+        hard = [v for v in table.values() if v["kind"] in ("hard", "map")]
         out[label] = {
+            "fault_set": runs[0].get("fault_set", ""),
+            "worst_hard_robustness": min((v["worst"] for v in hard), default=None),
             "trials": len(runs),
             "completed": sum(bool(r.get("completed")) for r in runs),
             "goal_rate": float(np.mean([bool(r["goal_reached"]) for r in runs])),
@@ -342,6 +369,26 @@ def write_comparison(agg: dict[str, Any], out: Path) -> list[Path]:
     lines += [""] + [f"![{f.stem}]({f.name})" for f in figs]
     (out / "comparison.md").write_text("\n".join(lines) + "\n")
     return figs
+
+
+def write_fault_table(agg: dict[str, Any], out: Path) -> Path:
+    """One row per fault set: goal rate, mode-switch latency, truth-judged hard violations."""
+    lines = [
+        "# Fault campaign",
+        "",
+        "| fault set | trials | goal rate | switch latency median s | runs with a hard "
+        "violation (truth) | worst hard robustness | mean duration s |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for label, a in agg.items():
+        lines.append(
+            f"| {a.get('fault_set') or label} | {a['trials']} | {a['goal_rate']:.2f} | "
+            f"{_cell(a['mode_switch_latency_s_median'])} | {a['runs_with_hard_violations']} | "
+            f"{_cell(a['worst_hard_robustness'])} | {a['duration_s_mean']:.1f} |"
+        )
+    p = out / "faults.md"
+    p.write_text("\n".join(lines) + "\n")
+    return p
 
 
 def _cell(v: Any) -> str:

@@ -73,3 +73,37 @@ def test_dask_local_cluster(tmp_path: Path) -> None:
         (res,) = run_campaign(trials, dask_client=client, progress=lambda *a: None)
     assert res["label"] == "agent" and res["seed"] == 5 and res["goal_reached"]
     assert (trials[0].dir / "summary.json").exists()
+
+
+def test_fault_sets_run_and_tabulate(tmp_path: Path) -> None:
+    from agent.evaluation.campaign import write_fault_table
+    from agent.evaluation.faults import load_fault_sets, matrix
+
+    f = tmp_path / "faults.yaml"
+    f.write_text(
+        "camera_at_trigger:\n"
+        "  - {kind: camera_dropout, start_s: 8, duration_s: 3}\n"
+        "telemetry_glitch:\n"
+        "  - {kind: telemetry_dropout, start_s: 12, duration_s: 2}\n"
+    )
+    sets = load_fault_sets(f)
+    assert set(sets) == {"camera_at_trigger", "telemetry_glitch"}
+    trials = plan_trials("short", [0], ["config/agent.yaml"], tmp_path, sets)
+    results = run_campaign(trials, workers=2, progress=lambda *a: None)
+    agg = aggregate_results(results)
+    assert set(agg) == {"agent/camera_at_trigger", "agent/telemetry_glitch"}
+    by = {r["fault_set"]: r for r in results}
+    assert by["telemetry_glitch"]["faults"][0]["kind"] == "telemetry_dropout"
+    table = write_fault_table(agg, tmp_path).read_text()
+    assert "| camera_at_trigger | 1 |" in table and "| telemetry_glitch | 1 |" in table
+    assert len(matrix(28.0)) >= 40
+
+
+def test_a_bad_fault_set_names_the_place(tmp_path: Path) -> None:
+    from agent.evaluation.faults import FaultSetError, load_fault_sets
+
+    f = tmp_path / "faults.yaml"
+    f.write_text("one:\n  - {kind: camera_dropout, start_s: 8}\n  - {kind: meteor, start_s: 1}\n")
+    with pytest.raises(FaultSetError) as e:
+        load_fault_sets(f)
+    assert e.value.line == 2 and e.value.field == "one[0].duration_s"
