@@ -102,13 +102,12 @@ def rescreen(
     cmap: CostMap,
     mode: ModeRules,
     served: list[tuple[float, float]],
-    signs_planned: frozenset[tuple[int, int]],
+    signs_planned: tuple[tuple[float, float], ...],
     screen: bool,
 ) -> str | None:
     """Why the rest of `route` from `t_rel_s` is no longer safe on the belief (None: it is).
 
-    Pure: `view` and `cmap` are snapshots. Stop signs are identified by position (cells of
-    0.5 m), so a new sign is noticed even when another one dropped out of view."""
+    Pure: `view` and `cmap` are snapshots; stop signs are matched by position."""
     traj = route.trajectory
     k = int(np.searchsorted(traj.t_s, t_rel_s))
     if k >= len(traj.t_s) - 2:
@@ -122,7 +121,7 @@ def rescreen(
     if not screen:
         return None  # the unscreened baseline flies its route as planned
     hidden = HiddenSigns(view, served, 1.5)
-    if sign_ids(hidden.stop_signs) - signs_planned:
+    if new_signs(hidden.stop_signs, signs_planned):
         return "a stop sign came into view"
     rest = dataclasses.replace(
         traj,
@@ -142,9 +141,15 @@ def rescreen(
     return None
 
 
-def sign_ids(signs: Any) -> frozenset[tuple[int, int]]:
-    """Stop signs by identity: their positions rounded to 0.5 m cells."""
-    return frozenset((round(n * 2), round(e * 2)) for n, e in signs)
+SAME_SIGN_M = 1.0  # a mapped sign's position jitters by a cell or two between frames
+
+
+def new_signs(signs: Any, planned: tuple[tuple[float, float], ...]) -> list[tuple[float, float]]:
+    """Stop signs by identity (position): those farther than `SAME_SIGN_M` from every sign
+    the route was planned with, so a new sign is noticed even when another left the view."""
+    return [
+        (n, e) for n, e in signs if all(math.hypot(n - a, e - b) > SAME_SIGN_M for a, b in planned)
+    ]
 
 
 class ClearanceGuard:

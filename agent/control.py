@@ -174,20 +174,12 @@ def clearance_guard(
 
 @dataclass(frozen=True)
 class StaleGuard:
-    """Ages beyond which the agent commands hold itself (MAVSDK would otherwise resend the
-    last setpoint for ever: MAVSDK-Python issues #374 and #741)."""
+    """The age beyond which the state estimate is stale: no setpoint is computed or sent on
+    it (MAVSDK would otherwise resend the last one for ever: MAVSDK-Python issues #374 and
+    #741), and the mission puts PX4 in HOLD. A stalled control loop is caught by the vehicle
+    adapter's thread watchdog (`PilotConfig.watchdog_s`)."""
 
-    control_s: float = 0.5
     estimate_s: float = 0.5
-    plan_s: float = 5.0
 
-    def check(
-        self, now_s: float, control_t_s: float, estimate_t_s: float, plan_t_s: float | None = None
-    ) -> str | None:
-        if now_s - control_t_s > self.control_s:
-            return f"control loop stale for {now_s - control_t_s:.2f} s"
-        if now_s - estimate_t_s > self.estimate_s:
-            return f"state estimate stale for {now_s - estimate_t_s:.2f} s"
-        if plan_t_s is not None and now_s - plan_t_s > self.plan_s:
-            return f"plan stale for {now_s - plan_t_s:.2f} s"
-        return None
+    def stale(self, age_s: float) -> bool:
+        return age_s > self.estimate_s

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from . import mission as M
-from .assurance import ClearanceGuard, MonitorParams, RuleMonitors, rescreen, sign_ids
+from .assurance import ClearanceGuard, MonitorParams, RuleMonitors, rescreen
 from .clock import Clock
 from .config import AgentConfig
 from .control import Shield, ShieldLimits
@@ -115,7 +115,7 @@ class Flight:
         self.monitors: RuleMonitors | None = None
         self.route: Route | None = None
         self.battery_pct = math.nan
-        self.signs_planned: frozenset[tuple[int, int]] = frozenset()
+        self.signs_planned: tuple[tuple[float, float], ...] = ()
         self.mode_switches: list[dict[str, Any]] = []
         self._jobs: set[asyncio.Task[None]] = set()
         self.goal_ne_m: tuple[float, float] | None = None  # of the latest plan request
@@ -207,9 +207,10 @@ class Flight:
         self.goal_ne_m = s.goal_ne_m
         est = self.pilot.estimate()
         n, e = est.pos_ned_m[0], est.pos_ned_m[1]
-        moving = a.carry_on and self.route is not None
-        vel = (est.vel_ned_m_s[0], est.vel_ned_m_s[1]) if moving else (0.0, 0.0)
-        lead = self.p.replan_lead_s if moving else 0.0
+        # the new route starts where and at the speed the vehicle will be (also when it is
+        # braking into a hover meanwhile): no stop and restart, e.g. on a sidewalk band
+        vel = (est.vel_ned_m_s[0], est.vel_ned_m_s[1])
+        lead = self.p.replan_lead_s if math.hypot(*vel) > 0.2 else 0.0
         start = (n + vel[0] * lead, e + vel[1] * lead)
         assert s.goal_ne_m is not None
         job = self._route_job(start, s.goal_ne_m, vel, a.mode)
@@ -221,7 +222,7 @@ class Flight:
                 self.publish("plan_failed", reason=a.reason, error=err)
                 self.post(M.PlanFailed(a.plan_id, err or "planning failed"))
                 return
-            self.signs_planned = sign_ids(HiddenSigns(view, served, 1.5).stop_signs)
+            self.signs_planned = tuple(HiddenSigns(view, served, 1.5).stop_signs)
             self._record_plan(route, a, ms)
             self.post(M.PlanReady(a.plan_id, a.mode, route))
 
@@ -320,7 +321,8 @@ class Flight:
             return
         new = self.rules.modes[mode]
         margin = plan_margin_m(self.world.grid.resolution_m) / 2  # for the belief's error
-        if dist_o_m < new.clearance_m + margin or speed_kph >= new.speed_limit_kph:
+        # below the new limit with the shield's margin (the estimate reads low at speed)
+        if dist_o_m < new.clearance_m + margin or speed_kph >= 0.85 * new.speed_limit_kph:
             return
         self._deferred = None
         self.finish_monitors()

@@ -214,7 +214,7 @@ class Pilot:
             next_t = max(next_t + period, self.clock.now())
             await self.clock.sleep(max(0.0, next_t - self.clock.now()))
             age = self.estimate_age_s()
-            if self.estimator.ready and age > self.cfg.guard.estimate_s:
+            if self.estimator.ready and self.cfg.guard.stale(age):
                 self._on_stale(age)  # watched whether commanding or not (PX4 may hold)
                 continue
             if self._stale:

@@ -146,6 +146,7 @@ def plan_route(
         if len(p) > 1:
             d = p[1] - p[0]
             v0 = float(np.dot(settings.initial_vel_ne_m_s, d) / max(np.linalg.norm(d), 1e-9))
+            v0 = min(max(v0, 0.0), settings.speed_m_s)  # never above the mode's route speed
         return parameterise(
             p,
             settings.speed_m_s,

@@ -55,11 +55,8 @@ def test_shield_output_always_within_limits(cmds, limit_kph):
 
 
 def test_stale_guard():
-    g = StaleGuard(control_s=0.5, estimate_s=0.5, plan_s=5)
-    assert g.check(10.0, 9.8, 9.9, 8.0) is None
-    assert "control loop" in g.check(10.0, 9.0, 9.9)
-    assert "estimate" in g.check(10.0, 9.9, 9.0)
-    assert "plan" in g.check(10.0, 9.9, 9.9, 1.0)
+    g = StaleGuard(estimate_s=0.5)
+    assert not g.stale(0.5) and g.stale(0.51)
 
 
 def test_trajectory_obeys_speed_and_acceleration():
