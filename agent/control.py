@@ -90,6 +90,7 @@ class Shield:
     trim_m_s: float = 0.0  # speed governor: how far the cap is lowered (>= 0)
     governor_gain_per_s: float = 8.0
     governor_target: float = 0.9  # of the cap: the ground speed the governor holds to
+    settling: bool = False  # braking to a new, lower cap: the governor waits
 
     def govern(self, ground_speed_m_s: float, dt_s: float) -> None:
         """Speed governor with integral action: when the measured ground speed exceeds the
@@ -98,6 +99,13 @@ class Shield:
         if not math.isfinite(ground_speed_m_s):
             return
         cap = self.limits.max_horizontal_m_s
+        if self.settling:
+            # just after a stricter limit: the vehicle is braking from the old speed, which
+            # is no disturbance to compensate; integrating it wound the trim up to the whole
+            # cap, the commands collapsed to zero and the rebound overshot the new limit
+            if ground_speed_m_s > cap:
+                return
+            self.settling = False
         excess = ground_speed_m_s - self.governor_target * cap
         self.trim_m_s = min(cap, max(0.0, self.trim_m_s + self.governor_gain_per_s * dt_s * excess))
 
@@ -139,8 +147,11 @@ class Shield:
         return out, notes
 
     def set_limits(self, limits: ShieldLimits) -> None:
-        """A stricter mode applies at once (the acceleration limit still shapes the change)."""
+        """A stricter mode applies at once (the acceleration limit still shapes the change);
+        the governor restarts once the vehicle is under the new cap."""
         self.limits = limits
+        self.trim_m_s = 0.0
+        self.settling = True
 
 
 def clearance_guard(

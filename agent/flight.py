@@ -37,6 +37,7 @@ from .signals import MapView, SignalDeriver
 from .world_model import WorldModel, plan_margin_m
 
 log = get_logger("flight")
+ROUTE_SPEED_OF_CAP = 0.85  # routes are timed at this fraction of the shield's speed cap
 STATE = ("north_m", "east_m", "down_m", "north_m_s", "east_m_s", "down_m_s")
 TrueState = Callable[[], tuple[float, float, float, float, float, float]]
 
@@ -206,12 +207,9 @@ class Flight:
         for the request's id (a late result of an old request is discarded by the mission)."""
         self.goal_ne_m = s.goal_ne_m
         est = self.pilot.estimate()
-        n, e = est.pos_ned_m[0], est.pos_ned_m[1]
-        # the new route starts where and at the speed the vehicle will be (also when it is
-        # braking into a hover meanwhile): no stop and restart, e.g. on a sidewalk band
-        vel = (est.vel_ned_m_s[0], est.vel_ned_m_s[1])
-        lead = self.p.replan_lead_s if math.hypot(*vel) > 0.2 else 0.0
-        start = (n + vel[0] * lead, e + vel[1] * lead)
+        # the new route starts where and at the speed the vehicle will be: no stop and
+        # restart (e.g. on a sidewalk band)
+        vel, start = self._route_start(est)
         assert s.goal_ne_m is not None
         job = self._route_job(start, s.goal_ne_m, vel, a.mode)
         served = list(self.deriver.served)
@@ -237,6 +235,16 @@ class Flight:
 
         self._spawn(run(), f"plan-{a.plan_id}")
 
+    def _route_start(self, est: Any) -> tuple[tuple[float, float], tuple[float, float]]:
+        """(initial velocity, start point) of a new route: where the vehicle will be after
+        the replan lead, at its speed (the route's profile caps it at the route speed)."""
+        n, e = est.pos_ned_m[0], est.pos_ned_m[1]
+        vn, ve = est.vel_ned_m_s[0], est.vel_ned_m_s[1]
+        if math.hypot(vn, ve) < 0.2:
+            return (0.0, 0.0), (n, e)
+        lead = self.p.replan_lead_s
+        return (vn, ve), (n + vn * lead, e + ve * lead)
+
     def _route_job(
         self, start: tuple[float, float], goal: tuple[float, float], vel: Any, mode_name: str
     ) -> Callable[[], Route]:
@@ -244,7 +252,7 @@ class Flight:
         cm, view = self.world.cmap, self.world.view  # immutable snapshots of this moment
         served = list(self.deriver.served)
         settings = RouteSettings(
-            speed_m_s=ShieldLimits(mode.speed_limit_kph).max_horizontal_m_s * 0.85,
+            speed_m_s=ShieldLimits(mode.speed_limit_kph).max_horizontal_m_s * ROUTE_SPEED_OF_CAP,
             down_m=-self.p.takeoff_altitude_m,
             dt_s=self.p.monitor_dt_s,
             initial_vel_ne_m_s=vel,

@@ -1,7 +1,8 @@
 """The agent's asyncio shell around the pure mission (`agent.mission.step`).
 
-Tasks only turn inputs into mission events on one bounded queue; one loop feeds `step` and
-executes the actions it returns (`agent/runtime_actions.py`). Tasks, named as in the logs:
+Tasks only turn inputs into mission events on one bounded queue (`agent/inputs.py`); one
+loop feeds `step` and executes the actions it returns (`agent/flight.py`). Tasks, named as in
+the logs:
   mission     the loop: events -> `step` -> actions (safety-critical: if it fails, hold)
   control     the pilot's control loop: every setpoint through the stale-estimate guard
   perception  frame -> segmenter (worker thread) -> world model (world thread) -> events
@@ -22,8 +23,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import math
-from collections import deque
 from collections.abc import Awaitable, Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -36,10 +35,9 @@ from . import mission as M
 from .clock import Clock, LoopClock
 from .config import AgentConfig
 from .flight import Flight, open_recorder
+from .inputs import Inputs
 from .link import Vehicle, VehicleError
 from .logs import get_logger
-from .mapping.camera_model import Pose
-from .mission import energy
 from .mission.machine import MissionParams, MissionState, initial_state, phase_name
 from .modes import NORMAL, ModeManager, ModePolicy, ModeSwitch
 from .perception.segmenter import Segmenter
@@ -47,7 +45,7 @@ from .pilot import Pilot
 from .planning.problem import PlanningError
 from .record_sink import RecordSink
 from .rules import RuleSet
-from .sdnotify import Notifier, watchdog_period_s
+from .sdnotify import Notifier
 from .signals import MapView
 from .world_model import WorldModel
 
@@ -68,7 +66,6 @@ PHASES = (
 )
 STATE = ("north_m", "east_m", "down_m", "north_m_s", "east_m_s", "down_m_s")
 QUEUE_SIZE = 1024
-LAND_SPEED_M_S = 0.7  # PX4's MPC_LAND_SPEED default
 STATUS_SETTLE_S = 1.5  # PX4 heartbeats (armed, mode) come at 1 Hz
 
 
@@ -159,18 +156,15 @@ class Agent:
         self.events: asyncio.Queue[M.Event] = asyncio.Queue(QUEUE_SIZE)
         self.fault_injector: Callable[[str], None] | None = None  # tests: raise inside a task
         self._crashes: dict[str, int] = {}
-        self._battery: deque[tuple[float, float]] = deque(maxlen=300)
-        self.battery_pct = math.nan
-        self._energy_posted = False
-        self.yaw_rad = 0.0
         self.cfg, self.rules, self.vehicle = cfg, rules, vehicle
-        self._world_pool = ThreadPoolExecutor(1, "world") if self.opt.offload else None
+        self.world_pool = ThreadPoolExecutor(1, "world") if self.opt.offload else None
         self.sink = RecordSink(None, False)  # replaced below once the columns are known
         self.flight = Flight(
             cfg, rules, vehicle, self.clock, self.opt, self.post, self.event, self.sink,
             truth, true_state,
         )  # fmt: skip
         self._open_record(record_dir, goal_ne_m, meta or {})
+        self.inputs = Inputs(self)
 
     def _open_record(
         self, path: Path | None, goal: tuple[float, float] | None, meta: dict[str, Any]
@@ -252,8 +246,8 @@ class Agent:
             await self.pilot.safe_hold("agent exit")
         self.notifier.stopping("agent stopping")
         self._close_record()
-        if self._world_pool is not None:
-            self._world_pool.shutdown(wait=False, cancel_futures=True)
+        if self.world_pool is not None:
+            self.world_pool.shutdown(wait=False, cancel_futures=True)
         with contextlib.suppress(Exception):
             await self.vehicle.close()
 
@@ -263,12 +257,12 @@ class Agent:
             async with self.pilot, asyncio.TaskGroup() as tg:
                 mission = tg.create_task(self._mission(), name="mission")
                 background: list[tuple[str, Callable[[], Awaitable[None]]]] = [
-                    ("perception", self._perception),
-                    ("monitor", self._monitor),
-                    ("battery", self._battery_task),
-                    ("attitude", self._attitude),
-                    ("heartbeat", self._heartbeat),
-                    ("ticker", self._ticker),
+                    ("perception", self.inputs.perception),
+                    ("monitor", self.inputs.monitor),
+                    ("battery", self.inputs.battery),
+                    ("attitude", self.inputs.attitude),
+                    ("heartbeat", self.inputs.heartbeat),
+                    ("ticker", self.inputs.ticker),
                 ]
                 if self.groundlink is not None:
                     background.append(("groundlink", self.groundlink.run))
@@ -397,164 +391,6 @@ class Agent:
         )
         self.post(M.ModeSwitchRequested(sw.to_mode, sw.reason, sw.t_s, sw.crossing_t_s))
 
-    def _monitor_step(self) -> None:
-        self.flight.battery_pct = self.battery_pct
-        self.flight.monitor_step(self.state)
-        if self.groundlink is not None:
-            est = self.pilot.estimate()
-            n, e, d = est.pos_ned_m
-            mons = self.flight.monitors
-            verdicts = {rid: m.verdict for rid, m in mons.record.items()} if mons else {}
-            self.groundlink.publish_state(
-                {
-                    "t_s": est.t_s,
-                    "mode": self.flight.mode_name,
-                    "phase": self.phase,
-                    "north_m": n,
-                    "east_m": e,
-                    "down_m": d,
-                    "speed_kph": est.speed_kph,
-                },
-                {
-                    rid: {"lower": v.lower, "upper": v.upper, "status": v.status}
-                    for rid, v in verdicts.items()
-                },
-            )
-
-    async def _rescreen(self) -> None:
-        """Runtime assurance on the map as it grows: the rest of the route, re-screened on
-        snapshots, off the loop; a reason is a `RouteBlocked` for the route still flown."""
-        job = self.flight.rescreen_job(self.state)
-        if job is None:
-            return
-        route = self.flight.route
-        why = await self._in_world(job)
-        if why is not None and self.flight.route is route:
-            self.post(M.RouteBlocked(why))
-
-    # -- input tasks -----------------------------------------------------------------------
-    def _airborne(self) -> bool:
-        return self.state.phase == "flight"
-
-    async def _perception(self) -> None:
-        if self.frames is None:
-            return
-        period = 1.0 / self.cfg.rates.perception_hz
-        stale_s = self.cfg.camera.stale_after_s
-        last_screen = -math.inf
-        lost = False
-        last_fused = self.clock.now()
-        while True:
-            got = await self.frames.next(period)
-            now = self.clock.now()
-            if not self._airborne():
-                last_fused = now  # on the ground or landing: the camera is not needed
-                continue
-            if got is not None:
-                ok = await self._fuse(*got)
-                if ok:
-                    if lost:
-                        lost = False
-                        self.post(M.CameraBack(now - last_fused))
-                    last_fused = self.clock.now()
-                    if now - last_screen >= 1.0 / self.cfg.rates.planning_hz:
-                        last_screen = now
-                        await self._rescreen()
-            if not lost and now - last_fused > stale_s:
-                lost = True
-                self.post(M.CameraLost(now - last_fused))
-
-    async def _fuse(self, t_frame: float, image: np.ndarray) -> bool:
-        """Segment and fuse one frame; False when skipped. Failures are events, not crashes
-        (K of them in a row is perception lost); only a fused frame counts as seen."""
-        if self.fault_injector is not None:
-            self.fault_injector("perception")
-        if not self.pilot.estimator.ready:
-            return False
-        est = self.pilot.estimator.predict_at(t_frame)
-        if -est.pos_ned_m[2] < 1.0:
-            return False  # on the ground: the camera sees the pad
-        pose = Pose(*est.pos_ned_m, self.yaw_rad)
-        labels = self.world.labels
-        try:
-            if self.opt.offload:
-                probs = await asyncio.to_thread(self.segmenter.segment, image, labels)
-                await self._in_world(self.world.observe, probs, pose, t_frame)
-            else:
-                probs = self.segmenter.segment(image, labels)
-                self.world.observe(probs, pose, t_frame)
-        except (ValueError, RuntimeError, OSError, MemoryError) as e:
-            self.post(M.PerceptionFailed(f"{type(e).__name__}: {e}"))
-            return False
-        self.flight.deriver.view = self.world.view
-        self.post(M.PerceptionOk())
-        return True
-
-    async def _in_world(self, fn: Callable[..., Any], *args: Any) -> Any:
-        """Run on the world thread (one thread: updates and snapshots never interleave)."""
-        if self._world_pool is None:
-            return fn(*args)
-        return await asyncio.get_running_loop().run_in_executor(self._world_pool, fn, *args)
-
-    async def _monitor(self) -> None:
-        dt = self.cfg.rates.monitor_dt_s
-        next_t = self.clock.now()
-        while True:
-            next_t += dt
-            await self.clock.sleep(max(0.0, next_t - self.clock.now()))
-            if self.fault_injector is not None:
-                self.fault_injector("monitor")
-            if self.state.phase in ("flight", "land", "px4") and self.pilot.estimator.ready:
-                self._monitor_step()
-
-    async def _battery_task(self) -> None:
-        async for b in self.vehicle.batteries():
-            if self.fault_injector is not None:
-                self.fault_injector("battery")
-            if not math.isfinite(b.remaining_percent):
-                log.warning("battery sample rejected", value=b.remaining_percent)
-                continue
-            self.battery_pct = b.remaining_percent
-            self.flight.battery_pct = b.remaining_percent
-            self._battery.append((b.t_s, b.remaining_percent))
-            if not self._airborne() or not self.cfg.modes.auto_switch:
-                continue  # no switch on the ground, while landing, or when disabled
-            warning = any(_px4_low_battery(t.text) for t in self.pilot.texts)
-            sw = self.modes.battery(b.t_s, b.remaining_percent, warning)
-            if sw is not None:
-                self._trigger(sw)
-            self._check_energy(b.remaining_percent)
-
-    def _check_energy(self, percent: float) -> None:
-        """In low battery: land before PX4's critical-battery failsafe would have to."""
-        if self._energy_posted or self.state.mode == NORMAL or self.state.goal_ne_m is None:
-            return
-        r = self.cfg.recovery
-        rate = energy.drain_percent_per_s(list(self._battery)[-150:])
-        have = energy.seconds_left(percent, rate, r.critical_battery_percent) - r.energy_reserve_s
-        est = self.pilot.estimate()
-        left = None
-        if self.state.route is not None and self.pilot.traj is not None:
-            left = self.pilot.traj.duration_s - (self.clock.now() - self.pilot.traj_t0)
-        speed = self.rules.modes[self.state.mode].speed_limit_kph / 3.6 * 0.8
-        dist = math.dist(est.pos_ned_m[:2], self.state.goal_ne_m)
-        descent_s = self.cfg.vehicle.takeoff_altitude_m / LAND_SPEED_M_S  # PX4 LAND at the goal
-        need = energy.seconds_to_goal(left, dist, speed) + descent_s
-        if need > have:
-            self._energy_posted = True
-            self.post(M.EnergyShort(need, have))
-
-    async def _attitude(self) -> None:
-        async for a in self.vehicle.attitudes():
-            if math.isfinite(a.yaw_deg):
-                self.yaw_rad = math.radians(a.yaw_deg)
-
-    async def _ticker(self) -> None:
-        while True:
-            await self.clock.sleep(0.1)
-            if self.events.qsize() < 16:
-                self.post(M.Tick())
-
     def apply_command(self, cmd: Any) -> None:
         """A validated, authorised command (`agent.groundlink.Command`)."""
         t = self.clock.now()
@@ -571,24 +407,6 @@ class Agent:
             self.post(M.Command("goal", (cmd.north_m, cmd.east_m)))
         elif cmd.cmd in ("hold", "resume", "land"):
             self.post(M.Command(cmd.cmd))
-
-    async def _heartbeat(self) -> None:
-        """WATCHDOG=1 while the control loop is alive: on the ground every period, in
-        offboard only while setpoints flow (a stalled control loop stops the pings and
-        systemd restarts the service; PX4's offboard loss failsafe holds the vehicle)."""
-        period = watchdog_period_s() or 1.0
-        while True:
-            await self.clock.sleep(period)
-            fresh = self.clock.now() - self.pilot.last_control_t < 1.0
-            if not self.pilot.commanding or fresh:
-                self.notifier.watchdog()
-
-
-def _px4_low_battery(text: str) -> bool:
-    """PX4 commander's battery warnings ("Low battery level! ...", "Critical battery level!
-    ...", "Emergency battery level! ..."): the phrase "battery level", not any text that
-    names a battery (e.g. "Preflight: battery unhealthy" is no low-battery warning)."""
-    return "battery level" in text.lower()
 
 
 def _snapshot_of(world: WorldModel) -> Callable[[], dict[str, np.ndarray]]:

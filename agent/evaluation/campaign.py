@@ -256,6 +256,12 @@ def aggregate_results(results: Iterable[dict[str, Any]]) -> dict[str, Any]:
             for sw in r["mode_switches"]
             if sw.get("latency_s") is not None
         ]
+        applied = [
+            sw["applied_s"]
+            for r in runs
+            for sw in r["mode_switches"]
+            if sw.get("applied_s") is not None
+        ]
         hard = [v for v in table.values() if v["kind"] in ("hard", "map")]
         out[label] = {
             "fault_set": runs[0].get("fault_set", ""),
@@ -266,6 +272,7 @@ def aggregate_results(results: Iterable[dict[str, Any]]) -> dict[str, Any]:
             "hard_violations_mean": float(np.mean([r["hard_violations"] for r in runs])),
             "runs_with_hard_violations": sum(r["hard_violations"] > 0 for r in runs),
             "mode_switch_latency_s_median": float(np.median(lat)) if lat else None,
+            "mode_switch_applied_s_max": max(applied) if applied else None,
             "duration_s_mean": float(np.mean([r["duration_s"] for r in runs])),
             "rules": table,
         }
@@ -376,13 +383,14 @@ def write_fault_table(agg: dict[str, Any], out: Path) -> Path:
     lines = [
         "# Fault campaign",
         "",
-        "| fault set | trials | goal rate | switch latency median s | runs with a hard "
-        "violation (truth) | worst hard robustness | mean duration s |",
-        "|---|---|---|---|---|---|---|",
+        "| fault set | trials | goal rate | switch applied max s | new route flies median s "
+        "| runs with a hard violation (truth) | worst hard robustness | mean duration s |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for label, a in agg.items():
         lines.append(
             f"| {a.get('fault_set') or label} | {a['trials']} | {a['goal_rate']:.2f} | "
+            f"{_cell(a['mode_switch_applied_s_max'])} | "
             f"{_cell(a['mode_switch_latency_s_median'])} | {a['runs_with_hard_violations']} | "
             f"{_cell(a['worst_hard_robustness'])} | {a['duration_s_mean']:.1f} |"
         )

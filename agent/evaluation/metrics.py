@@ -207,7 +207,10 @@ def flight_metrics(
             "from": e["from"],
             "to": e["to"],
             "reason": e["reason"],
-            "latency_s": e["latency_s"],
+            "latency_s": e["latency_s"],  # trigger -> the new mode's route flies
+            # trigger -> the switch applied (cost map rebuilt, shield tightened, old route
+            # dropped): the mission's guarantee, in every phase
+            "applied_s": e["applied_t_s"] - e["trigger_t_s"] if "applied_t_s" in e else None,
             "since_crossing_s": e.get("since_crossing_s"),
         }
         for e in events

@@ -115,3 +115,20 @@ def test_clearance_guard_removes_only_the_closing_motion() -> None:
     assert clearance_guard(away, 0.8, grad, 1.0) == (away, False)  # leaving is allowed
     assert clearance_guard(sp, 2.0, grad, 1.0) == (sp, False)  # far enough: untouched
     assert clearance_guard(sp, float("inf"), grad, 1.0) == (sp, False)
+
+
+def test_governor_does_not_wind_up_while_braking_to_a_new_limit():
+    """Issue 13, seeds 56/89/121/171/199 of the paper campaign: after the switch to 3 km/h
+    the vehicle braking from 4 km/h wound the trim up to the whole cap, commands collapsed
+    to zero and the rebound overshot 3 km/h on the truth."""
+    sh = Shield(ShieldLimits(5.0))
+    sh.set_limits(ShieldLimits(3.0))
+    cap = sh.limits.max_horizontal_m_s
+    for v in np.linspace(1.1, cap + 0.01, 10):  # braking, still above the new cap
+        sh.govern(float(v), 0.05)
+    assert sh.trim_m_s == 0.0
+    out, _ = sh.apply(VelocitySetpoint(5.0, 0.0, 0.0, 0.0), 0.05)
+    assert out.north_m_s > 0  # commands keep flowing at the (accel-limited) cap
+    for _ in range(10):  # under the cap now: a real disturbance is compensated again
+        sh.govern(cap * 0.99, 0.05)
+    assert sh.trim_m_s > 0
