@@ -105,6 +105,7 @@ class Pilot:
         self.on_px4_took: Callable[[str, str], None] | None = None
         self.on_landed: Callable[[str], None] | None = None  # what PX4 reported
         self.stale_skips = 0  # control periods with no setpoint sent: state stale
+        self.settled = False  # the last trajectory ended within the arrival tolerance
         self._command: _Track | _HoverAt | None = None
         self._stop_at: tuple[float, float] | None = None
         self._stale = False
@@ -271,7 +272,9 @@ class Pilot:
                 self._route_end(off)
 
     def _route_end(self, off_m: float) -> None:
-        """The trajectory is flown: hover at its end and tell whoever waits."""
+        """The trajectory is flown (settled at its end, or its settle time is up): hover
+        where the vehicle is and tell whoever waits."""
+        self.settled = off_m <= self.cfg.arrive_tolerance_m
         est = self.estimate()
         self._command = _HoverAt(est.pos_ned_m[0], est.pos_ned_m[1])
         self.traj = None
@@ -387,8 +390,8 @@ class Pilot:
             raise self._failure
 
     async def fly(self, traj: Trajectory) -> bool:
-        """Track `traj` until the vehicle is at its end (True); a stale state or PX4 taking
-        control holds and raises."""
+        """Track `traj` to its end: True when the vehicle settled there, False when the
+        settle time ran out first; a stale state or PX4 taking control holds and raises."""
         if not self.commanding:
             raise PilotError("not in offboard: call start() first")
         self._failure = None
@@ -397,7 +400,7 @@ class Pilot:
         if self._failure is not None:
             await self.safe_hold(str(self._failure))
         self._raise_failure()
-        return True
+        return self.settled
 
     async def hover(self, seconds: float) -> None:
         """Hold position in offboard for `seconds` (raises like `fly`)."""

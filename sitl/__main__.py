@@ -98,6 +98,12 @@ def main(argv: list[str] | None = None) -> None:
     run.add_argument("--send-to", type=_addr, default=DEFAULT_SEND_TO)
     run.add_argument("--camera-port", type=int, default=8554)
     run.add_argument("--fps", type=float, default=10.0)
+    run.add_argument(
+        "--events-log",
+        default=None,
+        help="append the simulated PX4's events (mode changes, landing) to this file as they "
+        "happen, one 't_s<TAB>text' line each (what tests judge the vehicle on)",
+    )
     v = sub.add_parser("vehicle", help="simulated PX4 vehicle on UDP")
     v.add_argument(
         "--listen",
@@ -223,8 +229,26 @@ def _run_all(args: argparse.Namespace) -> None:
         flush=True,
     )
     with contextlib.suppress(KeyboardInterrupt):
-        asyncio.run(vehicle.run())
+        asyncio.run(_serve(vehicle, args.events_log))
     server.stop()
+
+
+async def _serve(vehicle: UdpVehicle, events_log: str | None) -> None:
+    """Run the vehicle; with `events_log`, write its events out as they happen."""
+    task = asyncio.create_task(vehicle.run())
+    if events_log is None:
+        await task
+        return
+    written = 0
+    with open(events_log, "a", encoding="utf-8") as f:
+        while not task.done():
+            await asyncio.wait({task}, timeout=0.1)
+            events = vehicle.sim.events if vehicle.sim is not None else []
+            for t, text in events[written:]:
+                f.write(f"{t:.3f}\t{text}\n")
+            written = len(events)
+            f.flush()
+    await task
 
 
 if __name__ == "__main__":

@@ -24,11 +24,13 @@ def free_tcp_port() -> int:
 
 
 def spawn_sim(
-    scenario_arg: str, config_file: str = "config/agent.yaml"
+    scenario_arg: str, config_file: str = "config/agent.yaml", events_log: str | None = None
 ) -> tuple[subprocess.Popen[str], int, int]:
     """`python -m sitl run` (simulated PX4 + MJPEG camera) on free ports: (process, the
-    UDP port MAVSDK must listen on, the camera's HTTP port)."""
+    UDP port MAVSDK must listen on, the camera's HTTP port); `events_log`: where the
+    simulated PX4 writes its events."""
     p_in, p_out, p_cam = free_udp_port(), free_udp_port(), free_tcp_port()
+    extra = ["--events-log", events_log] if events_log else []
     proc = spawn_sitl(
         "run",
         "--scenario",
@@ -41,6 +43,7 @@ def spawn_sim(
         f"127.0.0.1:{p_out}",
         "--camera-port",
         str(p_cam),
+        *extra,
         quiet=True,
     )
     return proc, p_out, p_cam

@@ -40,7 +40,8 @@ def test_sigterm_mid_flight_holds_and_notifies(tmp_path: Path) -> None:
     notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     notify.bind(sock_path)
     notify.settimeout(0.2)
-    sim, p_out, p_cam = spawn_sim("short")
+    events_log = tmp_path / "px4-events.tsv"
+    sim, p_out, p_cam = spawn_sim("short", events_log=str(events_log))
     env = {
         **os.environ,
         "NOTIFY_SOCKET": sock_path,
@@ -91,3 +92,9 @@ def test_sigterm_mid_flight_holds_and_notifies(tmp_path: Path) -> None:
     assert any(m.startswith("STOPPING=1") for m in got)
     rec = load_record(out)
     assert not rec.truncated and rec.events[-1]["kind"] == "end"
+    # judged on the vehicle: the simulated PX4's last mode change is into HOLD, commanded
+    # after SIGTERM (not its offboard-loss failsafe), and it stays armed in the air
+    modes = [line.split("\t")[1] for line in events_log.read_text().splitlines()]
+    last = [m for m in modes if m.startswith("mode ")][-1]
+    assert last.startswith("mode OFFBOARD -> HOLD"), modes[-5:]
+    assert "Offboard signal lost" not in last

@@ -226,19 +226,25 @@ def _airborne_first(agent: Any, veh: Any) -> None:
     sim.hold_point = [0.0, 0.0, -4.0]
 
 
+def _record_calls(veh: Any, names: tuple[str, ...], calls: list[str]) -> None:
+    """Note the name of every vehicle command among `names` the agent sends."""
+    for name in names:
+        orig = getattr(veh, name)
+
+        async def spy(*a: Any, _n: str = name, _o: Any = orig, **k: Any) -> Any:
+            calls.append(_n)
+            return await _o(*a, **k)
+
+        setattr(veh, name, spy)
+
+
 def test_refuses_an_airborne_vehicle_and_commands_nothing(tmp_path: Path) -> None:
     commanded: list[str] = []
 
     def setup(agent: Any, veh: Any) -> None:
         _airborne_first(agent, veh)
-        for name in ("arm", "takeoff", "start_offboard", "set_velocity", "hold", "land"):
-            orig = getattr(veh, name)
-
-            async def spy(*a: Any, _n: str = name, _o: Any = orig, **k: Any) -> Any:
-                commanded.append(_n)
-                return await _o(*a, **k)
-
-            setattr(veh, name, spy)
+        names = ("arm", "takeoff", "start_offboard", "set_velocity", "hold", "land")
+        _record_calls(veh, names, commanded)
 
     run = fly_lockstep(_short(), CFG, RULES, record_dir=tmp_path, setup=setup)
     assert run.outcome.refused and not run.outcome.ok
@@ -255,14 +261,7 @@ def test_resume_airborne_takes_over_without_arming(tmp_path: Path) -> None:
     def setup(agent: Any, veh: Any) -> None:
         _airborne_first(agent, veh)
         agent.opt = dataclasses.replace(agent.opt, resume_airborne=True)
-        for name in ("arm", "takeoff"):
-            orig = getattr(veh, name)
-
-            async def spy(*a: Any, _n: str = name, _o: Any = orig, **k: Any) -> Any:
-                calls.append(_n)
-                return await _o(*a, **k)
-
-            setattr(veh, name, spy)
+        _record_calls(veh, ("arm", "takeoff"), calls)
 
     run = fly_lockstep(_short(), CFG, RULES, record_dir=tmp_path, setup=setup)
     assert calls == []  # never armed, never took off
