@@ -300,7 +300,7 @@ class Flight:
         from when they can be met: below the new speed limit (the shield is tightened now)
         and outside the new buffer (the new route leaves it first)."""
         world = self.world
-        self.sink.costmap(f"before_{a.to_mode}", _snap(world))
+        self.sink.costmap(f"before_{a.to_mode}", snapshot_later(world))
         if self.p.offload:
             await asyncio.to_thread(world.set_mode, a.to_mode)
         else:
@@ -443,7 +443,7 @@ def open_recorder(
     return lambda: Recorder(path, cols, codes, dt_s, {**meta, "started_unix_s": time.time()})
 
 
-def _snap(world: WorldModel) -> Callable[[], dict[str, np.ndarray]]:
+def snapshot_later(world: WorldModel) -> Callable[[], dict[str, np.ndarray]]:
     """The arrays of this moment, compressed later on the writer thread."""
     snap = world.snapshot()
     return lambda: snap

@@ -34,7 +34,7 @@ import numpy as np
 from . import mission as M
 from .clock import Clock, LoopClock
 from .config import AgentConfig
-from .flight import Flight, open_recorder
+from .flight import Flight, open_recorder, snapshot_later
 from .inputs import Inputs
 from .link import Vehicle, VehicleError
 from .logs import get_logger
@@ -64,7 +64,6 @@ PHASES = (
     "failed",
     "px4",
 )
-STATE = ("north_m", "east_m", "down_m", "north_m_s", "east_m_s", "down_m_s")
 QUEUE_SIZE = 1024
 STATUS_SETTLE_S = 1.5  # PX4 heartbeats (armed, mode) come at 1 Hz
 
@@ -194,7 +193,7 @@ class Agent:
     def _close_record(self) -> None:
         f = self.flight
         f.finish_monitors()
-        self.sink.costmap("end", _snapshot_of(f.world))
+        self.sink.costmap("end", snapshot_later(f.world))
         self.sink.event(
             self.clock.now(),
             "shield",
@@ -407,8 +406,3 @@ class Agent:
             self.post(M.Command("goal", (cmd.north_m, cmd.east_m)))
         elif cmd.cmd in ("hold", "resume", "land"):
             self.post(M.Command(cmd.cmd))
-
-
-def _snapshot_of(world: WorldModel) -> Callable[[], dict[str, np.ndarray]]:
-    snap = world.snapshot()
-    return lambda: snap

@@ -71,7 +71,6 @@ GROUND, TAKEOFF, FLIGHT, LAND, LANDED, FAILED, PX4 = (
     "failed",
     "px4",
 )
-HOLD_CAUSES = ("estimate", "camera", "perception", "operator", "no_plan")
 
 
 @dataclass(frozen=True)
