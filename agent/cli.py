@@ -294,9 +294,11 @@ def bench_flight(
     typer.echo(json.dumps(res, indent=2) if json_out else flight.table(res))
 
 
+from .cli_cmd import cmd_app  # noqa: E402
 from .cli_flight import register  # noqa: E402
 
 register(app)
+app.add_typer(cmd_app, name="cmd")
 
 if __name__ == "__main__":  # pragma: no cover
     app()

@@ -107,16 +107,55 @@ class RecoveryConfig(_Section):
 
 
 class MqttConfig(_Section):
+    """MQTT ground link (README "MQTT ground link"): broker, TLS, command authentication."""
+
     enabled: bool = False
     host: str = "127.0.0.1"
     port: Annotated[int, Field(ge=1, le=65535)] = 1883
     username: str | None = None
     password: SecretStr | None = None
     tls: bool = False
-    ca_file: Path | None = None
+    ca_file: Path | None = None  # CA that signed the broker's certificate (tls)
+    cert_file: Path | None = None  # client certificate, when the broker requires one (tls)
+    key_file: Path | None = None  # its private key
     topic_prefix: Annotated[str, Field(pattern=r"^[A-Za-z0-9_/-]+$")] = "safenav"
-    command_token: SecretStr | None = None  # commands must carry it; None: commands disabled
+    # commands are signed (agent/command_auth.py): the HMAC key is 64 hex digits, from a
+    # file (`safenav cmd keygen FILE`) or SAFENAV_MQTT__COMMAND_KEY; neither: commands off
+    command_key_file: Path | None = None
+    command_key: SecretStr | None = None
+    command_window_s: Annotated[float, Field(gt=0, le=300)] = 5.0  # +- around the agent's clock
+    allow_override: bool = False  # accept "override": true on a relaxing switch_mode
+    # legacy: a shared token in the command's JSON (anyone reading `cmd` learns it)
+    allow_plain_token: bool = False
+    command_token: SecretStr | None = None
     status_hz: Positive = 2.0
+
+    @model_validator(mode="after")
+    def _consistent(self) -> MqttConfig:
+        if self.command_token is not None and not self.allow_plain_token:
+            raise ValueError(
+                "command_token is the plain-token mode, which sends the secret in every "
+                "command: use command_key_file (signed commands), or set allow_plain_token: true"
+            )
+        if self.command_key_file is not None and self.command_key is not None:
+            raise ValueError("give command_key_file or command_key, not both")
+        if (self.cert_file is None) != (self.key_file is None):
+            raise ValueError("a client certificate needs both cert_file and key_file")
+        if not self.tls and any(
+            f is not None for f in (self.ca_file, self.cert_file, self.key_file)
+        ):
+            raise ValueError("ca_file/cert_file/key_file are used only with tls: true")
+        return self
+
+    def signing_key(self) -> bytes | None:
+        """The command key (KeyFileError when the file is unreadable or malformed)."""
+        from .command_auth import parse_key, read_key_file
+
+        if self.command_key_file is not None:
+            return read_key_file(self.command_key_file)
+        if self.command_key is not None:
+            return parse_key(self.command_key.get_secret_value(), "the key")
+        return None
 
 
 class LoggingConfig(_Section):
@@ -194,4 +233,33 @@ def load_config(path: str | Path | None) -> AgentConfig:
         p = getattr(cfg, name)
         if not p.is_absolute():
             setattr(cfg, name, (base / p).resolve())
+    _check_mqtt_files(cfg.mqtt, base, path or "<defaults>", marks)
     return cfg
+
+
+def _check_mqtt_files(mq: MqttConfig, base: Path, path: str | Path, marks: Any) -> None:
+    """Resolve the link's files against the config's folder; refuse missing ones, and a
+    command key that is not one, before anything connects."""
+    from .command_auth import KeyFileError
+
+    def where(name: str) -> tuple[str | Path, int | None, str]:
+        if marks is None or not marks.has(("mqtt", name)):
+            return "environment", None, f"{ENV_PREFIX}MQTT__{name.upper()}"
+        return path, marks.line(("mqtt", name)), f"mqtt.{name}"
+
+    for name in ("ca_file", "cert_file", "key_file", "command_key_file"):
+        p = getattr(mq, name)
+        if p is None:
+            continue
+        if not p.is_absolute():
+            p = (base / p).resolve()
+            setattr(mq, name, p)
+        if mq.enabled and not p.is_file():
+            raise ConfigError(*where(name), f"file not found: {p}")
+    if not mq.enabled:
+        return
+    try:
+        mq.signing_key()
+    except KeyFileError as e:
+        name = "command_key_file" if mq.command_key_file is not None else "command_key"
+        raise ConfigError(*where(name), str(e)) from None

@@ -188,18 +188,22 @@ class Flight:
         self._publish_switch(t0)
 
     def _publish_switch(self, t_fly: float | None) -> None:
-        """The `mode_switched` event of the latest switch, once: when the new mode's route
-        flies (`t_fly`: the latency runs to it) or when the mission ends without one."""
-        sw = self.mode_switches[-1] if self.mode_switches else None
-        if sw is None or sw.get("published"):
-            return
-        sw["published"] = True
-        if t_fly is not None:
-            sw["latency_s"] = t_fly - sw["t_s"]
-            sw["since_crossing_s"] = t_fly - sw["crossing_t_s"]
-        fields = {("trigger_t_s" if k == "t_s" else k): v for k, v in sw.items()}
-        fields.pop("published")
-        self.publish("mode_switched", **fields)
+        """The `mode_switched` events of the switches not yet published, once each: when the
+        new mode's route flies (`t_fly`: the latency runs to it) or when the mission ends
+        without one. A switch followed by another before any route flew is published too,
+        as superseded, with no latency (no route of its mode ever flew)."""
+        pending = [sw for sw in self.mode_switches if not sw.get("published")]
+        for k, sw in enumerate(pending):
+            sw["published"] = True
+            last = k == len(pending) - 1
+            if t_fly is not None and last:
+                sw["latency_s"] = t_fly - sw["t_s"]
+                sw["since_crossing_s"] = t_fly - sw["crossing_t_s"]
+            fields = {("trigger_t_s" if k == "t_s" else k): v for k, v in sw.items()}
+            fields.pop("published")
+            if not last:
+                fields["superseded"] = True
+            self.publish("mode_switched", **fields)
 
     # -- planning --------------------------------------------------------------------------
     async def _plan(self, a: M.Plan, s: MissionState) -> None:

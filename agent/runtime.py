@@ -33,6 +33,7 @@ import numpy as np
 
 from . import mission as M
 from .clock import Clock, LoopClock
+from .command_auth import CommandRejected
 from .config import AgentConfig
 from .flight import Flight, open_recorder, snapshot_later
 from .inputs import Inputs
@@ -391,16 +392,22 @@ class Agent:
         self.post(M.ModeSwitchRequested(sw.to_mode, sw.reason, sw.t_s, sw.crossing_t_s))
 
     def apply_command(self, cmd: Any) -> None:
-        """A validated, authorised command (`agent.groundlink.Command`)."""
+        """An authenticated command (`agent.groundlink.Command`); raises `CommandRejected`
+        (answered on `cmd/result`) for one it refuses."""
         t = self.clock.now()
         self.event("command", cmd=cmd.cmd, id=cmd.id)
         if cmd.cmd == "switch_mode":
+            override = bool(cmd.override)
             try:
-                sw = self.modes.request(t, cmd.mode, "ground link")
+                sw = self.modes.request(
+                    t, cmd.mode, "ground link", override, self.cfg.mqtt.allow_override
+                )
             except ValueError as e:
-                self.event("command_rejected", cmd=cmd.cmd, error=str(e))
-                return
+                self.event("command_rejected", cmd=cmd.cmd, id=cmd.id, error=str(e))
+                raise CommandRejected(str(e)) from None
             if sw is not None:
+                if sw.override:
+                    self.event("mode_override", id=cmd.id, **self.modes.battery_state())
                 self._trigger(sw)
         elif cmd.cmd == "goal":
             self.post(M.Command("goal", (cmd.north_m, cmd.east_m)))

@@ -62,7 +62,7 @@ def switch_latency_lockstep(seeds: list[int], scenario: str = "paper") -> dict[s
     for s in seeds:
         with tempfile.TemporaryDirectory() as d:
             run = fly_lockstep(sc, cfg, rules, seed=s, record_dir=Path(d), charge_compute=True)
-            lat += [m["latency_s"] for m in run.outcome.mode_switches]
+            lat += [m["latency_s"] for m in run.outcome.mode_switches if m["latency_s"]]
             wall.append(run.wall_s)
             sim.append(run.sim_s)
             t0 = time.perf_counter()
@@ -89,7 +89,7 @@ def switch_latency_realtime(scenario: str = "paper") -> dict[str, Any]:
     rules = load_rules(cfg.rules_file)
     with tempfile.TemporaryDirectory() as d:
         out = fly_realtime(load_scenario(scenario_path(scenario)), cfg, rules, Path(d), scenario)
-    lat = [m["latency_s"] for m in out.mode_switches]
+    lat = [m["latency_s"] for m in out.mode_switches if m["latency_s"] is not None]
     iv = out.setpoint_interval_ms
     return {
         "realtime_switch_latency_s": lat[0] if lat else None,

@@ -69,8 +69,19 @@ recovery:                   # holds, their timeouts and escalations (docs/MISSIO
 mqtt:
   enabled: false
   host: 127.0.0.1
-  port: 1883
+  port: 1883                # 8883 for the TLS listener of config/mosquitto/mosquitto-safenav.conf
+  # username: safenav-1     # = vehicle_id with config/mosquitto/acl.conf; password via
+  #                         # SAFENAV_MQTT__PASSWORD
+  tls: false
+  # ca_file: /etc/safenav/mqtt-ca.crt       # the CA that signed the broker's certificate
+  # cert_file: /etc/safenav/mqtt-client.crt # client certificate, if the broker requires one
+  # key_file: /etc/safenav/mqtt-client.key
   topic_prefix: safenav
+  # signed commands (README "MQTT ground link"): `safenav cmd keygen FILE`, same file on the
+  # ground station; without a key the link only publishes (commands are refused)
+  # command_key_file: /etc/safenav/command.key
+  command_window_s: 5.0     # a command's ts_ms within +- this of the agent's clock
+  allow_override: false     # true: `switch_mode ... override` may relax low-battery rules
   status_hz: 2
 
 logging:

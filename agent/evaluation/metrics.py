@@ -212,6 +212,7 @@ def flight_metrics(
             # dropped): the mission's guarantee, in every phase
             "applied_s": e["applied_t_s"] - e["trigger_t_s"] if "applied_t_s" in e else None,
             "since_crossing_s": e.get("since_crossing_s"),
+            "superseded": bool(e.get("superseded", False)),
         }
         for e in events
         if e.get("kind") == "mode_switched"

@@ -228,9 +228,15 @@ def markdown(rec: Record, metrics: RunMetrics, figures: list[Path]) -> str:
         f"(signals from the {m.signal_source})",
     ]
     for sw in m.mode_switches:
+        if sw["latency_s"] is not None:
+            then = f"trigger -> flying the new plan {sw['latency_s']:.3f} s"
+        elif sw.get("superseded"):
+            then = "superseded by the next switch before a route of its mode flew"
+        else:
+            then = "no route of the new mode flew"
         lines.append(
             f"- mode switch {sw['from']} -> {sw['to']} at {sw['t_s']:.1f} s ({sw['reason']}); "
-            f"trigger -> flying the new plan {sw['latency_s']:.3f} s"
+            + then
         )
     if m.belief_error:
         errs = ", ".join(f"{k} {v:.3f}" for k, v in m.belief_error.items())

@@ -2,6 +2,7 @@
 
 import asyncio
 import json
+import time
 from typing import Any
 
 import aiomqtt
@@ -10,31 +11,41 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pydantic import SecretStr
 
+from agent.command_auth import CommandRejected, Verifier, new_key, sign
 from agent.config import MqttConfig
-from agent.groundlink import Command, CommandRejected, GroundLink, parse_command
+from agent.groundlink import Command, CommandAuth, GroundLink, parse_command
 
-TOKEN = "op-token-123"
+KEY_HEX = new_key()
+KEY = bytes.fromhex(KEY_HEX)
 MODES = ("normal", "low_battery")
-VALID = [
-    {"cmd": "switch_mode", "mode": "low_battery", "token": TOKEN},
-    {"cmd": "goal", "north_m": 12.5, "east_m": -3.0, "token": TOKEN, "id": "g1"},
-    {"cmd": "hold", "token": TOKEN},
-    {"cmd": "resume", "token": TOKEN},
-    {"cmd": "land", "token": TOKEN},
+VALID: list[dict[str, Any]] = [
+    {"cmd": "switch_mode", "mode": "low_battery"},
+    {"cmd": "switch_mode", "mode": "normal", "override": True},
+    {"cmd": "goal", "north_m": 12.5, "east_m": -3.0, "id": "g1"},
+    {"cmd": "hold"},
+    {"cmd": "resume"},
+    {"cmd": "land"},
 ]
 
 
-@pytest.mark.parametrize("payload", VALID)
-def test_valid_commands_parse(payload: dict[str, Any]) -> None:
-    cmd = parse_command(json.dumps(payload).encode(), TOKEN, MODES)
-    assert cmd.cmd == payload["cmd"]
+def _auth() -> CommandAuth:
+    return CommandAuth(Verifier(KEY, "uav"), None, time.time)
+
+
+def _signed(d: dict[str, Any], vehicle: str = "uav") -> bytes:
+    return json.dumps(sign(KEY, d, vehicle, time.time())).encode()
+
+
+@pytest.mark.parametrize("body", VALID)
+def test_valid_commands_parse(body: dict[str, Any]) -> None:
+    cmd = parse_command(_signed(body), _auth(), MODES)
+    assert cmd.cmd == body["cmd"]
 
 
 def _mutations() -> st.SearchStrategy[bytes]:
-    """Payloads that must all be rejected: each is broken in at least one way."""
+    """Payloads that must all be rejected: each is broken in at least one way. Those that
+    are JSON objects are validly signed, so they are judged by the schema."""
     base = st.sampled_from(VALID)
-    wrong_token = base.map(lambda d: {**d, "token": d["token"] + "x"})
-    no_token = base.map(lambda d: {k: v for k, v in d.items() if k != "token"})
     extra = (
         st.tuples(base, st.text(min_size=1, max_size=8))
         .filter(lambda t: t[1] not in Command.model_fields)
@@ -46,55 +57,54 @@ def _mutations() -> st.SearchStrategy[bytes]:
             ("cmd", 3),
             ("cmd", "fly_away"),
             ("cmd", ""),
-            ("token", None),
-            ("token", 3),
-            ("token", ""),
-            ("token", [1]),
             ("mode", 3),
             ("mode", "fly_away"),
             ("mode", ""),
             ("mode", [1]),
+            ("override", "yes"),
+            ("override", 1),
             ("north_m", "x"),
             ("north_m", [1]),
             ("north_m", 1e9),
             ("east_m", True),
+            ("id", "x" * 65),
         ]
     )
     bad_value = st.tuples(base, bad_field).map(lambda t: {**t[0], t[1][0]: t[1][1]})
-    non_finite = st.sampled_from(["NaN", "Infinity", "-Infinity", "1e999"]).map(
-        lambda v: f'{{"cmd": "goal", "north_m": {v}, "east_m": 0, "token": "{TOKEN}"}}'
+    wrong_shape = st.sampled_from(
+        [
+            {"cmd": "switch_mode"},
+            {"cmd": "goal", "north_m": 1.0},
+            {"cmd": "hold", "mode": "normal"},
+            {"cmd": "land", "override": True},
+            {"cmd": "switch_mode", "mode": "turbo"},
+        ]
     )
-    as_json = st.one_of(wrong_token, no_token, extra).map(lambda d: json.dumps(d).encode())
+    as_signed = st.one_of(extra, bad_value, wrong_shape).map(_signed)
     junk = st.one_of(
         st.binary(max_size=64),
         st.text(max_size=40).map(str.encode),
         st.just(b"[1, 2]"),
+        st.just(b"[" * 5000),
         st.just(b"x" * 5000),
-        st.just(json.dumps({"cmd": "switch_mode", "token": TOKEN}).encode()),
-        st.just(json.dumps({"cmd": "goal", "north_m": 1.0, "token": TOKEN}).encode()),
-        st.just(json.dumps({"cmd": "hold", "mode": "normal", "token": TOKEN}).encode()),
-        st.just(json.dumps({"cmd": "switch_mode", "mode": "turbo", "token": TOKEN}).encode()),
     )
-    return st.one_of(
-        as_json, junk, non_finite.map(str.encode), bad_value.map(lambda d: json.dumps(d).encode())
-    )
+    return st.one_of(as_signed, junk)
 
 
 @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
 @given(_mutations())
-def test_malformed_or_unauthorised_commands_are_rejected(payload: bytes) -> None:
+def test_malformed_commands_are_rejected(payload: bytes) -> None:
     applied: list[Command] = []
-    cfg = MqttConfig(command_token=SecretStr(TOKEN))
-    link = GroundLink(cfg, "uav", MODES, applied.append, lambda: 0.0)
+    link = GroundLink(MqttConfig(), "uav", MODES, applied.append, lambda: 0.0, auth=_auth())
     assert link.handle(payload) is None
     assert applied == [] and link.rejected == 1 and link.accepted == 0  # nothing changed
     with pytest.raises(CommandRejected):
-        parse_command(payload, TOKEN, MODES)
+        parse_command(payload, _auth(), MODES)
 
 
-def test_commands_are_disabled_without_a_token() -> None:
+def test_commands_are_disabled_without_a_key() -> None:
     with pytest.raises(CommandRejected, match="disabled"):
-        parse_command(json.dumps(VALID[2]).encode(), None, MODES)
+        parse_command(_signed(VALID[3]), CommandAuth(), MODES)
 
 
 def _cfg(b: Any, **kw: Any) -> MqttConfig:
@@ -104,7 +114,7 @@ def _cfg(b: Any, **kw: Any) -> MqttConfig:
         port=b.port,
         username=b.username,
         password=SecretStr(b.password) if b.password else None,
-        command_token=SecretStr(TOKEN),
+        command_key=SecretStr(KEY_HEX),
         status_hz=50,
         **kw,
     )
@@ -143,11 +153,11 @@ async def test_link_publishes_and_takes_only_valid_commands(broker: Any) -> None
         bad = [
             b"{",
             json.dumps({**VALID[0], "token": "nope"}).encode(),
-            json.dumps({"cmd": "self_destruct", "token": TOKEN}).encode(),
+            _signed({"cmd": "self_destruct"}, "uav-7"),
         ]
         for p in bad:
             await client.publish("safenav/uav-7/cmd", p, qos=1)
-        await client.publish("safenav/uav-7/cmd", json.dumps(VALID[1]).encode(), qos=1)
+        await client.publish("safenav/uav-7/cmd", _signed(VALID[2], "uav-7"), qos=1)
         await _wait(lambda: len(seen.get("safenav/uav-7/cmd/result", [])) == 4)
         lt.cancel()
     task.cancel()
@@ -156,7 +166,7 @@ async def test_link_publishes_and_takes_only_valid_commands(broker: Any) -> None
     assert link.rejected == 3 and link.accepted == 1
     results = [json.loads(p) for p in seen["safenav/uav-7/cmd/result"]]
     assert [r["accepted"] for r in results] == [False, False, False, True]
-    assert "unauthorised" in results[1]["reason"]
+    assert "unsigned" in results[1]["reason"]
     assert seen["safenav/uav-7/status"][0] == b"online"
     state = json.loads(seen["safenav/uav-7/state"][0])
     assert state["mode"] == "normal" and state["speed_kph"] is None  # NaN -> null

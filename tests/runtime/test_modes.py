@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agent.modes import LOW_BATTERY, NORMAL, ModeManager, ModePolicy
+from agent.modes import LOW_BATTERY, NORMAL, ModeManager, ModePolicy, ModeRequestRefused
 
 MODES = (NORMAL, LOW_BATTERY)
 
@@ -65,6 +65,41 @@ def test_operator_switch_either_way_and_unknown_mode() -> None:
     with pytest.raises(ValueError, match="unknown mode"):
         m.request(4.0, "turbo", "ground link")
     assert len(m.history) == 2
+
+
+def test_no_remote_relaxing_while_the_battery_is_low() -> None:
+    m = manager(low_battery_percent=30, dwell_s=0.0)
+    m.battery(0.0, 25)
+    assert m.mode == LOW_BATTERY and m.battery_low
+    with pytest.raises(ModeRequestRefused, match="not allowed"):
+        m.request(1.0, NORMAL, "ground link", override=True, allow_override=False)
+    with pytest.raises(ModeRequestRefused, match="override: true"):
+        m.request(1.0, NORMAL, "ground link", override=False, allow_override=True)
+    assert m.mode == LOW_BATTERY and len(m.history) == 1
+    sw = m.request(2.0, NORMAL, "ground link", override=True, allow_override=True)
+    assert sw is not None and sw.override and m.mode == NORMAL
+    # the automatic trigger does not undo the operator's override ...
+    assert m.battery(3.0, 24) is None and m.battery(9.0, 24) is None
+    # ... until the battery has read above threshold + hysteresis (a new battery)
+    assert m.battery(10.0, 90) is None
+    assert m.battery(11.0, 20) is not None and m.mode == LOW_BATTERY
+
+
+def test_low_battery_in_the_dwell_or_by_px4_warning_also_refuses() -> None:
+    m = manager(low_battery_percent=30, dwell_s=5.0)
+    m.request(0.0, LOW_BATTERY, "ground link")
+    m.battery(1.0, 29)  # low, the automatic dwell not yet over
+    with pytest.raises(ModeRequestRefused, match="29.0 %"):
+        m.request(2.0, NORMAL, "ground link")
+    m2 = manager()
+    m2.battery(0.0, 80, px4_warning=True)
+    m2.battery(1.0, 80)  # PX4's warning stays in force
+    with pytest.raises(ModeRequestRefused, match="PX4 warned"):
+        m2.request(2.0, NORMAL, "ground link")
+    m3 = manager()  # battery fine: the operator may switch either way
+    m3.battery(0.0, 80)
+    assert m3.request(1.0, LOW_BATTERY, "ground link") is not None
+    assert m3.request(2.0, NORMAL, "ground link") is not None
 
 
 @settings(max_examples=200, deadline=None)

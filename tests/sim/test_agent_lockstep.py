@@ -155,19 +155,99 @@ def test_cancelled_mid_flight_ends_in_hold(tmp_path: Path) -> None:
     assert not rec.truncated and rec.events[-1]["kind"] == "end"
 
 
-def test_broker_down_never_affects_flight(tmp_path: Path) -> None:
+@pytest.mark.parametrize("broker", ["down", "wrong_ca"])
+def test_a_broken_ground_link_never_affects_flight(tmp_path: Path, broker: str) -> None:
+    """No broker at all, or a TLS broker whose certificate the link must refuse."""
     from pydantic import SecretStr
 
+    from agent.command_auth import new_key
     from sitl.realtime import free_tcp_port
+    from tests.brokers import start
 
-    mq = CFG.mqtt.model_copy(
-        update={"enabled": True, "port": free_tcp_port(), "command_token": SecretStr("t")}
-    )
+    update: dict[str, Any] = {"enabled": True, "command_key": SecretStr(new_key())}
+    b = None
+    if broker == "down":
+        update["port"] = free_tcp_port()
+    else:
+        b = start(tmp_path / "broker", auth=False, tls=True)
+        update.update(port=b.port, tls=True, ca_file=b.certs["wrong_ca_crt"])
+    mq = CFG.mqtt.model_copy(update=update)
+    links: list[GroundLink] = []
 
     def setup(agent: Any, veh: Any) -> None:
         agent.groundlink = GroundLink(
             mq, "uav", tuple(RULES.modes), agent.apply_command, agent.clock.now
         )
+        links.append(agent.groundlink)
 
-    fly_lockstep(_scenario("short"), CFG, RULES, record_dir=tmp_path, setup=setup)
+    try:
+        fly_lockstep(_scenario("short"), CFG, RULES, record_dir=tmp_path, setup=setup)
+    finally:
+        if b is not None:
+            b.stop()
     _check_flight(tmp_path)
+    assert links[0].connects == 0
+
+
+def _relax_after_the_switch(mq: Any, body: dict[str, Any], answers: list[Any]) -> Any:
+    """A setup that, the moment the battery switch is posted, delivers a signed `body` from
+    the ground (through the link's real parsing and the runtime's `apply_command`)."""
+    import time
+
+    from agent.command_auth import sign
+
+    def setup(agent: Any, veh: Any) -> None:
+        agent.groundlink = GroundLink(
+            mq, "uav", tuple(RULES.modes), agent.apply_command, agent.clock.now
+        )
+        trigger = agent._trigger
+
+        def spy(sw: Any) -> None:
+            trigger(sw)
+            if sw.to_mode == "low_battery":
+                payload = json.dumps(sign(mq.signing_key(), body, "uav", time.time()))
+                answers.append(agent.groundlink.handle(payload.encode()))
+
+        agent._trigger = spy
+
+    return setup
+
+
+@pytest.mark.parametrize("allow", [False, True])
+def test_no_remote_relaxing_of_the_low_battery_mode(tmp_path: Path, allow: bool) -> None:
+    """While the battery is low, a signed `switch_mode normal` is refused (and answered) unless
+    it carries override and the config allows it; an accepted override is an event."""
+    from pydantic import SecretStr
+
+    from agent.command_auth import new_key
+    from sitl.realtime import free_tcp_port
+
+    mq = CFG.mqtt.model_copy(
+        update={
+            "enabled": True,
+            "port": free_tcp_port(),
+            "command_key": SecretStr(new_key()),
+            "allow_override": allow,
+        }
+    )
+    cfg = CFG.model_copy(update={"mqtt": mq})
+    answers: list[Any] = []
+    body = {"cmd": "switch_mode", "mode": "normal", "override": True}
+    setup = _relax_after_the_switch(mq, body, answers)
+    fly_lockstep(_scenario("short"), cfg, RULES, record_dir=tmp_path, setup=setup)
+    rec = load_record(tmp_path)
+    summ = write_report(rec, RULES)
+    assert summ["goal_reached"]
+    assert len(answers) == 1
+    modes = [(s["from"], s["to"]) for s in summ["mode_switches"]]
+    if not allow:
+        assert answers == [None]  # rejected, answered on cmd/result
+        assert modes == [("normal", "low_battery")]
+        (ev,) = rec.events_of("command_rejected")
+        assert "battery is low" in ev["error"] and not rec.events_of("mode_override")
+        assert summ["hard_violations"] == 0, summ["rules"]
+    else:
+        assert answers[0] is not None and answers[0].override
+        assert modes == [("normal", "low_battery"), ("low_battery", "normal")]
+        (ev,) = rec.events_of("mode_override")
+        assert ev["battery_percent"] < CFG.modes.low_battery_percent
