@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import json
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -14,7 +15,7 @@ import pytest
 from pydantic import SecretStr
 
 from agent import groundstation
-from agent.command_auth import new_key
+from agent.command_auth import new_key, sign
 from agent.config import MqttConfig
 from agent.groundlink import Command, GroundLink
 from tests.brokers import Broker, start
@@ -87,6 +88,12 @@ async def test_signed_command_over_tls_is_applied_once(tls_broker: Broker) -> No
         # the broker delivers it again (QoS 1 redelivery, or a replay by a listener)
         again = await groundstation.send(cfg, "uav-7", payload)
         assert again is not None and not again["accepted"] and "replayed" in again["reason"]
+        # tampered (the goal moved after signing) and stale (signed 60 s ago) copies
+        moved = {**payload, "north_m": 30.0}
+        stale = sign(bytes.fromhex(KEY_HEX), {"cmd": "land"}, "uav-7", time.time() - 60)
+        for bad, why in ((moved, "bad signature"), (stale, "old")):
+            answer = await groundstation.send(cfg, "uav-7", bad)
+            assert answer is not None and not answer["accepted"] and why in answer["reason"]
         assert [(c.cmd, c.north_m) for c in r.applied] == [("goal", 3.0)]
 
 
