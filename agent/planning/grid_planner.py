@@ -107,7 +107,7 @@ def shortcut(problem: Problem, path: np.ndarray, window: int = 64) -> np.ndarray
         for j in range(k + 2, min(n, k + window + 1)):
             run += motion_cost(problem, tuple(path[j - 1]), tuple(path[j]))
             direct = motion_cost(problem, tuple(path[k]), tuple(path[j]))
-            if direct <= run + 1e-9:
+            if math.isfinite(direct) and direct <= run + 1e-9:  # never a lethal shortcut
                 best_j = j
         out.append(path[best_j])
         k = best_j

@@ -129,9 +129,14 @@ class RRTX:
 
     # -- edges -----------------------------------------------------------------------------
     def _cells_of(self, a: tuple[float, float], b: tuple[float, float]) -> set[tuple[int, int]]:
-        n = max(2, int(math.ceil(math.dist(a, b) / (self.problem.resolution_m * 0.5))) + 1)
-        t = np.linspace(0, 1, n)
-        return {self.problem.cell((a[0] + (b[0] - a[0]) * x, a[1] + (b[1] - a[1]) * x)) for x in t}
+        """Every cell the segment crosses (exactly, as `motion_cost` integrates it), so a
+        change in any of them re-evaluates the edge."""
+        pr = self.problem
+        r = pr.resolution_m
+        u0 = ((a[0] - pr.origin_n_m) / r, (a[1] - pr.origin_e_m) / r)
+        u1 = ((b[0] - pr.origin_n_m) / r, (b[1] - pr.origin_e_m) / r)
+        i, j, _ = crossings(u0, u1)
+        return set(zip(i.tolist(), j.tolist(), strict=True)) | {pr.cell(a), pr.cell(b)}
 
     def _connect(self, u: int, v: int, cost: float) -> None:
         self.nbrs[u][v] = cost
@@ -283,7 +288,8 @@ class RRTX:
         res, k = pr.resolution_m, step_cells
         rows, cols = pr.cost.shape
         R, C = rows // k, cols // k
-        off = k / 2.0  # lattice nodes at cell-unit coordinates (k*I + k/2, k*J + k/2)
+        # lattice nodes at the centres of cells (k*I + k//2, k*J + k//2), in cell units
+        off = k // 2 + 0.5
         c = pr.cost.astype(np.float64)
         node_cell = c[k // 2 : k // 2 + k * R : k, k // 2 : k // 2 + k * C : k][:R, :C]
         free = np.isfinite(node_cell)
@@ -447,7 +453,8 @@ class RRTX:
             )
         )
 
-    def path(self) -> np.ndarray | None:
+    def tree_path(self) -> np.ndarray | None:
+        """Robot -> its node -> parents -> goal, as the tree holds it (no smoothing)."""
         if self.bot < 0 or not math.isfinite(self.g[self.bot]):
             return None
         pts = [self.robot_ne]
@@ -455,10 +462,21 @@ class RRTX:
         while v >= 0 and guard < len(self.pos):
             pts.append(self.pos[v])
             if v == self.goal:
-                return shortcut(self.problem, np.array(pts))
+                return np.array(pts)
             v = self.parent[v]
             guard += 1
         return None
+
+    def path(self) -> np.ndarray | None:
+        """The usable path: the tree's, shortcut, and validated on the current map (None
+        rather than a path through a lethal cell, which would be a bug in the repair)."""
+        raw = self.tree_path()
+        if raw is None:
+            return None
+        out = shortcut(self.problem, raw)
+        if not math.isfinite(self._cost(out)):
+            return None
+        return out
 
     def settle(self) -> None:
         """Propagate every pending cost change (for checks: the planner itself only needs
@@ -643,6 +661,8 @@ class RRTX:
             if lo <= a < hi:
                 continue  # lattice nodes: their lattice edges are in the layout
             for b, c in self.nbrs[a].items():
+                if b < a and not lo <= b < hi:
+                    continue  # added from b already (the matrix would sum the two)
                 src += [a, b]
                 dst += [b, a]
                 wt += [c, c]
