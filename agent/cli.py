@@ -159,7 +159,17 @@ def bench_stl(
     no_rtamt: Annotated[bool, typer.Option("--no-rtamt", help="skip the rtamt references")] = False,
 ) -> None:
     """Offline and online STL robustness of the paper's rules, against rtamt."""
+    import importlib.util
+
     from bench import stl
+
+    if not no_rtamt and importlib.util.find_spec("rtamt") is None:
+        raise _fail(
+            ModuleNotFoundError(
+                "the rtamt reference is not installed (pip install -e '.[dev]'); "
+                "or run without it: --no-rtamt"
+            )
+        )
 
     sizes = (2_000,) if quick else (10_000, 100_000)
     res = stl.run(
@@ -265,8 +275,15 @@ def bench_plan(
                 "mode_repairs_faster_than_skimage": res["mode_repairs_faster_than_skimage"],
             }
     else:
-        rf = tuple(float(v) for v in repair_from.split(",")) if repair_from else None
-        res = plan.from_npz(costmap, planner, budget_ms / 1000, update, rf)  # type: ignore[arg-type]
+        try:
+            rf = tuple(float(v) for v in repair_from.split(",")) if repair_from else None
+            if rf is not None and len(rf) != 2:
+                raise ValueError(f"--repair-from: expected X,Y in m, got {repair_from!r}")
+            res = plan.from_npz(costmap, planner, budget_ms / 1000, update, rf)
+        except plan.PlanFileError as e:
+            raise _fail(e) from None
+        except ValueError as e:
+            raise _fail(ValueError(f"--repair-from: expected X,Y in m ({e})")) from None
     _echo_result(res, json_out)
 
 

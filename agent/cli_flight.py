@@ -94,7 +94,7 @@ def sim(
         bool, typer.Option("--lockstep/--realtime", help="simulated clock, or wall clock + MAVSDK")
     ] = True,
     out: Annotated[Path, typer.Option(help="output folder")] = Path("out/sim"),
-    seed: Annotated[int | None, typer.Option(help="scenario seed")] = None,
+    seed: Annotated[int | None, typer.Option(help="scenario seed", min=0)] = None,
     config: Annotated[Path, typer.Option(help="agent config")] = DEFAULT_CONFIG,
 ) -> None:
     """Fly the full agent through a simulated scenario; write the record and the report."""

@@ -83,6 +83,16 @@ def skimage_replan(problem: Problem) -> tuple[float, np.ndarray]:
     return dt, np.array([problem.centre(i, j) for i, j in cells])
 
 
+def _repair(
+    rr: RRTX, problem: Problem, window: tuple[int, int, int, int]
+) -> tuple[float, np.ndarray | None]:
+    """Seconds from the cost update to the usable path (or to knowing there is none)."""
+    t0 = time.perf_counter()
+    rr.update_costs(problem, window)
+    path = rr.path()
+    return time.perf_counter() - t0, path
+
+
 def one_map(seed: int, budget_s: float) -> dict[str, Any]:
     res = 0.25
     start, goal = (5.0, 5.0), (95.0, 95.0)
@@ -130,10 +140,10 @@ def one_map(seed: int, budget_s: float) -> dict[str, Any]:
     rc = RRTX(pr, seed=seed)
     rc.solve(budget_s)
     rc.batch_repair_edges = 10**9
-    t_cascade = rc.update_costs(pr2, w)
-    cascade = rc.path()
-    t_rep = rr.update_costs(pr2, w)
-    rep = rr.path()
+    # repair times run until a usable, validated path exists (extraction and smoothing
+    # included), like the scikit-image reference's traceback
+    t_cascade, cascade = _repair(rc, pr2, w)
+    t_rep, rep = _repair(rr, pr2, w)
     try:
         opt2 = path_cost(pr2, GridPlanner(16).solve(pr2))
     except NoPath:  # the new obstacle cut the map in two: nothing to repair to
@@ -148,8 +158,7 @@ def one_map(seed: int, budget_s: float) -> dict[str, Any]:
     pr3 = Problem(c3, res, 0.0, 0.0, start, goal)
     changed = np.argwhere(c3 != c2)
     (a0, b0), (a1, b1) = changed.min(axis=0), changed.max(axis=0) + 1
-    t_mode = rr.update_costs(pr3, (int(a0), int(a1), int(b0), int(b1)))
-    rep3 = rr.path()
+    t_mode, rep3 = _repair(rr, pr3, (int(a0), int(a1), int(b0), int(b1)))
     try:
         opt3 = path_cost(pr3, GridPlanner(16).solve(pr3))
     except NoPath:
@@ -233,6 +242,31 @@ def campaign(maps: int = 20, budget_s: float = 0.25) -> dict[str, Any]:
     }
 
 
+class PlanFileError(ValueError):
+    """A cost-map file that is not in the benchmark's format."""
+
+
+NPZ_KEYS = ("cost", "resolution", "origin", "start", "goal")
+
+
+def _load_npz(path: Path, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
+    try:
+        d = np.load(path)
+    except (OSError, ValueError) as e:
+        raise PlanFileError(f"{path}: not a readable .npz file ({e})") from None
+    missing = [k for k in keys if k not in d.files]
+    if missing:
+        raise PlanFileError(
+            f"{path}: missing {', '.join(missing)}; a cost-map file holds {', '.join(keys)} "
+            f"(bench/plan.py), this one has {', '.join(d.files) or 'nothing'}"
+        )
+    out = {k: np.asarray(d[k]) for k in keys}
+    cost = out["cost"]
+    if cost.ndim != 2 or ("start" in out and (out["start"].shape != (2,))):
+        raise PlanFileError(f"{path}: cost must be 2-D and start/goal (x, y) pairs")
+    return out
+
+
 def from_npz(
     npz_file: Path,
     planner: str,
@@ -240,7 +274,7 @@ def from_npz(
     update: Path | None,
     repair_from: tuple[float, float] | None,
 ) -> dict[str, Any]:
-    d = np.load(npz_file)
+    d = _load_npz(npz_file, NPZ_KEYS)
     ox, oy = (float(v) for v in d["origin"])
     sx, sy = (float(v) for v in d["start"])
     gx, gy = (float(v) for v in d["goal"])
@@ -261,7 +295,11 @@ def from_npz(
         "planning_ms": (time.perf_counter() - t0) * 1000,
     }
     if update is not None:
-        u = np.load(update)
+        u = _load_npz(update, ("cost",))
+        if u["cost"].shape != d["cost"].shape:
+            raise PlanFileError(
+                f"{update}: cost is {u['cost'].shape}, the map {d['cost'].shape}: not an update"
+            )
         pr2 = Problem(
             np.asarray(u["cost"], np.float32), pr.resolution_m, oy, ox, pr.start_ne_m, pr.goal_ne_m
         )

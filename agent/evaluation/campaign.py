@@ -156,9 +156,12 @@ def plan_trials(
     ]
 
 
-def _progress(done: int, total: int, t0: float) -> None:
-    rate = done / max(time.perf_counter() - t0, 1e-9) * 60
-    sys.stderr.write(f"\r{done}/{total} trials, {rate:.1f} per minute")
+def _progress(done: int, total: int, t0: float, resumed: int = 0) -> None:
+    """`done` of `total` trials; the rate counts only those run now, not the `resumed`."""
+    ran, dt = done - resumed, time.perf_counter() - t0
+    rate = f", {ran / dt * 60:.1f} per minute" if ran > 0 and dt > 0 else ""
+    again = f" ({resumed} done before)" if resumed else ""
+    sys.stderr.write(f"\r{done}/{total} trials{again}{rate}")
     sys.stderr.flush()
 
 
@@ -167,7 +170,7 @@ def run_campaign(
     workers: int = 1,
     dask_address: str | None = None,
     dask_client: Any = None,
-    progress: Callable[[int, int, float], None] = _progress,
+    progress: Callable[[int, int, float, int], None] = _progress,
 ) -> list[dict[str, Any]]:
     """Run the trials not yet done; return every trial's summary (done before or now)."""
     results: list[dict[str, Any]] = []
@@ -179,8 +182,8 @@ def run_campaign(
         else:
             todo.append(t)
     t0 = time.perf_counter()
-    total = len(trials)
-    progress(len(results), total, t0)
+    total, resumed = len(trials), len(results)
+    progress(len(results), total, t0, resumed)
     if not todo:
         return results
     if dask_address is not None or dask_client is not None:
@@ -192,20 +195,20 @@ def run_campaign(
             futs = client.map(run_trial, todo, pure=False)
             for f in dask_completed(futs):
                 results.append(f.result())
-                progress(len(results), total, t0)
+                progress(len(results), total, t0, resumed)
         finally:
             if dask_client is None:
                 client.close()
     elif workers <= 1:
         for t in todo:
             results.append(run_trial(t))
-            progress(len(results), total, t0)
+            progress(len(results), total, t0, resumed)
     else:
         with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
             futures = [pool.submit(run_trial, t) for t in todo]
             for f in as_completed(futures):
                 results.append(f.result())
-                progress(len(results), total, t0)
+                progress(len(results), total, t0, resumed)
     sys.stderr.write("\n")
     return results
 

@@ -239,7 +239,8 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     den = 1 + z * z / n
     c = (p + z * z / (2 * n)) / den
     h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (max(0.0, c - h), min(1.0, c + h))
+    # the interval holds p itself (at k = n rounding put c + h a hair under 1)
+    return (min(p, max(0.0, c - h)), max(p, min(1.0, c + h)))
 
 
 @dataclass(frozen=True)

@@ -69,3 +69,37 @@ def test_bench_stl_quick_json():
     res = json.loads(r.output)
     assert {x["rule"] for x in res["rules"]} == {"R1", "R2", "R3", "R4.1", "R4.2"}
     assert all(x["online_p50_us"] > 0 for x in res["rules"])
+
+
+def test_commands_that_printed_tracebacks_give_clear_errors(tmp_path, monkeypatch) -> None:
+    """Issue 17's list: each ends with `error: ...` and exit 2, never a traceback."""
+    import importlib.util
+
+    import numpy as np
+    from typer.testing import CliRunner
+
+    from agent.cli import app
+
+    runner = CliRunner()
+    rec_map = tmp_path / "001_end.npz"  # a flight record's cost map, not a benchmark map
+    np.savez(rec_map, cost=np.ones((4, 4)), origin_north_m=0.0)
+    r = runner.invoke(app, ["bench", "plan", "--costmap", str(rec_map)])
+    assert r.exit_code == 2 and "missing resolution, origin, start, goal" in r.output
+    assert r.exception is None or isinstance(r.exception, SystemExit)
+    r = runner.invoke(app, ["sim", "--seed", "-1"])
+    assert r.exit_code == 2 and "Traceback" not in r.output
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda n, *a: None if n == "rtamt" else real(n, *a)
+    )
+    r = runner.invoke(app, ["bench", "stl", "--quick"])
+    assert r.exit_code == 2 and "--no-rtamt" in r.output
+
+
+def test_wilson_interval_holds_the_frequency() -> None:
+    from agent.evaluation.metrics import wilson
+
+    for n in (1, 6, 7, 200, 10_000):
+        for k in (0, 1, n - 1, n):
+            lo, hi = wilson(k, n)
+            assert lo <= k / n <= hi  # the plot's error bars are never negative
