@@ -96,8 +96,18 @@ def sim(
     out: Annotated[Path, typer.Option(help="output folder")] = Path("out/sim"),
     seed: Annotated[int | None, typer.Option(help="scenario seed", min=0)] = None,
     config: Annotated[Path, typer.Option(help="agent config")] = DEFAULT_CONFIG,
+    px4: Annotated[
+        Path | None,
+        typer.Option(
+            help="fly real PX4 SITL SIH through this launcher (run-px4-sih), in real time"
+        ),
+    ] = None,
+    px4_battery: Annotated[
+        str, typer.Option(help="with --px4: 'low' (crosses the threshold midway) or 'normal'")
+    ] = "low",
 ) -> None:
-    """Fly the full agent through a simulated scenario; write the record and the report."""
+    """Fly the full agent through a simulated scenario; write the record and the report.
+    With --px4 the vehicle is real PX4 SITL (SIH) and the report is judged on its truth."""
     from sitl.scenario import ScenarioError, load_scenario, scenario_path
 
     from .evaluation import load_record
@@ -113,7 +123,19 @@ def sim(
         raise typer.Exit(2) from None
     out.mkdir(parents=True, exist_ok=True)
     rec = out
-    if lockstep:
+    if px4 is not None:
+        from sitl.px4_sih import fly_px4
+
+        if px4_battery not in ("low", "normal"):
+            typer.echo(f"error: --px4-battery: 'low' or 'normal', not {px4_battery!r}", err=True)
+            raise typer.Exit(2)
+        try:
+            outcome = fly_px4(sc, cfg, rules, px4, rec, seed, low_battery=px4_battery == "low")
+        except (FileNotFoundError, ValueError, RuntimeError) as e:
+            typer.echo(f"error: {e}", err=True)
+            raise typer.Exit(2) from None
+        extra: dict[str, Any] = {"px4": str(px4), "px4_battery": px4_battery}
+    elif lockstep:
         from sitl.agent_sim import fly_lockstep
 
         run_ = fly_lockstep(sc, cfg, rules, seed=seed, record_dir=rec)

@@ -36,6 +36,12 @@ class VehicleConfig(_Section):
     connect_timeout_s: Positive = 30.0
     health_timeout_s: Positive = 60.0
     takeoff_altitude_m: Annotated[float, Field(gt=0, le=120)] = 5.0
+    # the vehicle's measured estimate errors against ground truth (docs/BENCHMARKS.md, "Real
+    # PX4"): how much faster than its estimate it may truly fly (0.25: 25 %), and how far its
+    # true position may be from the estimate; the shield's speed cap and the planner's buffer
+    # grow by them. 0 for our simulated vehicle, whose estimate is the truth plus 2 cm noise.
+    speed_error_fraction: Annotated[float, Field(ge=0, le=1)] = 0.0
+    position_error_m: Annotated[float, Field(ge=0, le=5)] = 0.0
 
 
 class RatesConfig(_Section):

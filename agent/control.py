@@ -79,6 +79,12 @@ class ShieldLimits:
     def max_horizontal_m_s(self) -> float:
         return self.speed_limit_kph * KPH * (1.0 - self.margin)
 
+    @staticmethod
+    def for_vehicle(speed_limit_kph: float, speed_error_fraction: float = 0.0) -> ShieldLimits:
+        """Limits that keep the *true* speed under 0.9 x the limit when the vehicle may fly
+        up to `speed_error_fraction` faster than its estimate says."""
+        return ShieldLimits(speed_limit_kph, margin=1.0 - 0.9 / (1.0 + speed_error_fraction))
+
 
 @dataclass
 class Shield:

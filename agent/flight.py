@@ -54,6 +54,7 @@ class FlightParams:
     replan_lead_s: float
     arrive_m: float
     offload: bool
+    speed_error_fraction: float = 0.0
 
     @staticmethod
     def of(cfg: AgentConfig, opt: Any) -> FlightParams:
@@ -66,6 +67,7 @@ class FlightParams:
             opt.replan_lead_s,
             opt.arrive_m,
             opt.offload,
+            cfg.vehicle.speed_error_fraction,
         )
 
 
@@ -93,7 +95,11 @@ class Flight:
         self.truth = truth
         self.true_state = true_state
         self.world = WorldModel(cfg, rules, NORMAL)
-        self.shield = Shield(ShieldLimits(rules.modes[NORMAL].speed_limit_kph))
+        self.shield = Shield(
+            ShieldLimits.for_vehicle(
+                rules.modes[NORMAL].speed_limit_kph, self.p.speed_error_fraction
+            )
+        )
         self.pilot = Pilot(
             vehicle,
             clock,
@@ -256,7 +262,10 @@ class Flight:
         cm, view = self.world.cmap, self.world.view  # immutable snapshots of this moment
         served = list(self.deriver.served)
         settings = RouteSettings(
-            speed_m_s=ShieldLimits(mode.speed_limit_kph).max_horizontal_m_s * ROUTE_SPEED_OF_CAP,
+            speed_m_s=ShieldLimits.for_vehicle(
+                mode.speed_limit_kph, self.p.speed_error_fraction
+            ).max_horizontal_m_s
+            * ROUTE_SPEED_OF_CAP,
             down_m=-self.p.takeoff_altitude_m,
             dt_s=self.p.monitor_dt_s,
             initial_vel_ne_m_s=vel,
@@ -311,7 +320,9 @@ class Flight:
             world.set_mode(a.to_mode)
         self.deriver.view = world.view
         new = self.rules.modes[a.to_mode]
-        self.shield.set_limits(ShieldLimits(new.speed_limit_kph))
+        self.shield.set_limits(
+            ShieldLimits.for_vehicle(new.speed_limit_kph, self.p.speed_error_fraction)
+        )
         self.guard.cmap = world.cmap
         self._deferred = a.to_mode
         self.mode_switches.append(

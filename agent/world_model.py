@@ -58,9 +58,8 @@ class WorldModel:
         p = CostParams.from_mode(
             mode, self.labels, self.rules.obstacle_labels, self.cfg.map.unknown_cost_per_m
         )
-        return dataclasses.replace(
-            p, clearance_m=p.clearance_m + plan_margin_m(self.grid.resolution_m)
-        )
+        extra = plan_margin_m(self.grid.resolution_m) + self.cfg.vehicle.position_error_m
+        return dataclasses.replace(p, clearance_m=p.clearance_m + extra)
 
     def set_mode(self, mode: str) -> None:
         """Discard the cost map and rebuild it for `mode` from the semantic grid."""

@@ -1,0 +1,326 @@
+"""The full agent against real PX4 SITL (SIH), judged on PX4's ground truth.
+
+`fly_px4` starts PX4 through its launcher (`../shared/px4-sitl/run-px4-sih`) on a free
+instance with the scenario's battery as PX4 parameters, listens to SIH's ground truth
+(HIL_STATE_QUATERNION on UDP 19410+i), renders the scenario camera from that truth (so the
+agent sees PX4's position error, as a real camera would), flies the real agent through real
+MAVSDK in real time, and records the truth as the record's `true_*` columns (the same names
+as the lockstep simulator's), so the report judges the rules on it. PX4 is stopped on every
+exit path; its ULog stays under `<out>/px4/log/`.
+
+Frames: PX4's local NED origin is where its estimator started, the vehicle's boot position;
+the scenario's start must be (0, 0) there. Truth positions are PX4's true lat/lon/alt
+relative to the first truth sample (the vehicle standing at boot), flat-earth (errors of
+millimetres over a scenario's tens of metres).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+import os
+import signal
+import socket
+import subprocess
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from agent.mapping.camera_model import Pose
+
+EARTH_RADIUS_M = 6_378_137.0
+
+
+def default_launcher() -> Path:
+    """SAFENAV_PX4_LAUNCHER, or the shared build beside the repository."""
+    root = Path(__file__).resolve().parents[1]
+    env = os.environ.get("SAFENAV_PX4_LAUNCHER")
+    return Path(env) if env else root.parent / "shared" / "px4-sitl" / "run-px4-sih"
+
+
+def _udp_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind(("0.0.0.0", port))
+        except OSError:
+            return False
+    return True
+
+
+def free_instance(first: int = 0) -> int:
+    """A PX4 instance (0-9) whose MAVSDK and ground-truth ports nobody is bound to."""
+    for i in range(first, 10):
+        if _udp_free(14540 + i) and _udp_free(19410 + i):
+            return i
+    raise RuntimeError("no free PX4 SITL instance (UDP 14540-14549 / 19410-19419 all taken)")
+
+
+def battery_params(start_percent: float, low_battery: bool) -> dict[str, str]:
+    """PX4 parameters for the run: PX4's own low-battery failsafe only warns (the agent's
+    switch is what is tested); SIH's battery starts full and drains linearly over
+    SIM_BAT_DRAIN seconds to SIM_BAT_MIN_PCT. With `low_battery` it crosses 70 % about 33 s
+    after boot (the middle of the paper flight); see `PX4_LOW_BATTERY_PERCENT`."""
+    p = {"COM_LOW_BAT_ACT": "0"}
+    if low_battery:
+        p.update(SIM_BAT_DRAIN="200", SIM_BAT_MIN_PCT="50")
+    else:
+        p.update(SIM_BAT_DRAIN="600", SIM_BAT_MIN_PCT="90")
+    return p
+
+
+# SIH's battery cannot start at the scenario's 40 % and cross 30 % slowly: a linear drain from
+# 100 % that crosses 30 % midway is so steep that the agent's energy check (correctly) lands
+# short. The low-battery PX4 case therefore moves the agent's threshold to 70 %, crossed at
+# 0.9 %/s, which leaves the same switch to test with a battery that lasts.
+PX4_LOW_BATTERY_PERCENT = 90.0
+
+
+# Measured on this PX4 SITL build flying the paper scenario (2026-12-16, two flights,
+# docs/BENCHMARKS.md "Real PX4"): true ground speed over PX4's estimate at cruise p99 1.28 and
+# 1.30; true position from the agent's estimate p90 1.09 and 1.04 m in the air. The PX4 runs
+# fly with these as the vehicle's error margins (`vehicle.speed_error_fraction`,
+# `vehicle.position_error_m`): the shield's cap and the planner's buffer grow by them.
+PX4_SPEED_ERROR_FRACTION = 0.30
+PX4_POSITION_ERROR_M = 1.0
+
+
+class Px4Process:
+    """PX4 SITL SIH through its launcher, until `stop()` (idempotent, kills its group)."""
+
+    def __init__(self, launcher: Path, instance: int, workdir: Path, params: dict[str, str]):
+        self.instance = instance
+        self.workdir = workdir
+        workdir.mkdir(parents=True, exist_ok=True)
+        self.log_file = workdir / "px4-console.log"
+        self._log = open(self.log_file, "w", encoding="utf-8")  # noqa: SIM115
+        args = [str(launcher), "-i", str(instance), "-w", str(workdir)]
+        args += [f"{k}={v}" for k, v in params.items()]
+        self.proc = subprocess.Popen(
+            args,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            start_new_session=True,
+        )
+        self.ready = threading.Event()
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self._log.write(line)
+            self._log.flush()
+            if "Ready for takeoff" in line:
+                self.ready.set()
+
+    def wait_ready(self, timeout_s: float = 60.0) -> None:
+        if not self.ready.wait(timeout_s):
+            self.stop()
+            tail = self.log_file.read_text(errors="replace").splitlines()[-15:]
+            raise RuntimeError("PX4 SITL did not become ready:\n" + "\n".join(tail))
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(self.proc.pid, signal.SIGTERM)
+            try:
+                self.proc.wait(15)
+            except subprocess.TimeoutExpired:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait(5)
+        self._reader.join(2)
+        self._log.close()
+
+
+@dataclass
+class TruthSample:
+    t_s: float  # time.monotonic() on arrival (the agent's loop clock)
+    ned_m: tuple[float, float, float]
+    vel_ned_m_s: tuple[float, float, float]
+    yaw_rad: float
+
+
+@dataclass
+class TruthTap:
+    """SIH's ground truth, in PX4's local frame, from a listener thread."""
+
+    port: int
+    latest: TruthSample | None = None
+    samples: int = 0
+    origin: tuple[float, float, float] | None = None  # lat, lon (deg), alt (m)
+    _stop: threading.Event = field(default_factory=threading.Event)
+    _thread: threading.Thread | None = None
+
+    def start(self) -> TruthTap:
+        from pymavlink import mavutil
+
+        self._conn = mavutil.mavlink_connection(f"udpin:0.0.0.0:{self.port}", source_system=250)
+        self._thread = threading.Thread(target=self._run, daemon=True, name="px4-truth")
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            m = self._conn.recv_match(type="HIL_STATE_QUATERNION", blocking=True, timeout=0.5)
+            if m is None:
+                continue
+            lat, lon, alt = m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3
+            if self.origin is None:
+                self.origin = (lat, lon, alt)
+            lat0, lon0, alt0 = self.origin
+            n = math.radians(lat - lat0) * EARTH_RADIUS_M
+            e = math.radians(lon - lon0) * EARTH_RADIUS_M * math.cos(math.radians(lat0))
+            w, x, y, z = m.attitude_quaternion
+            yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+            vel = (m.vx * 0.01, m.vy * 0.01, m.vz * 0.01)
+            self.latest = TruthSample(time.monotonic(), (n, e, -(alt - alt0)), vel, yaw)
+            self.samples += 1
+
+    def wait(self, timeout_s: float = 20.0) -> None:
+        t_end = time.monotonic() + timeout_s
+        while self.latest is None:
+            if time.monotonic() > t_end:
+                raise RuntimeError(f"no SIH ground truth on UDP {self.port}")
+            time.sleep(0.05)
+
+    def state(self) -> tuple[float, float, float, float, float, float]:
+        s = self.latest
+        if s is None:
+            return (math.nan,) * 6
+        return (*s.ned_m, *s.vel_ned_m_s)
+
+    def pose(self) -> Pose | None:
+        s = self.latest
+        return None if s is None else Pose(*s.ned_m, s.yaw_rad)
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(2)
+        with contextlib.suppress(Exception):
+            self._conn.close()
+
+
+def fly_px4(
+    sc: Any,
+    cfg: Any,
+    rules: Any,
+    launcher: Path,
+    out: Path,
+    seed: int | None = None,
+    low_battery: bool = True,
+) -> Any:
+    """Fly `sc` with the real agent on real PX4 SITL SIH; the record in `out`, PX4's work
+    folder (ULog under log/) in `out/px4`. Returns the agent's Outcome."""
+    from agent.rules import RuleSet
+
+    from .agent_sim import fit_map
+    from .camera_stream import SimCamera
+    from .world import Scene, TruthView
+
+    assert isinstance(rules, RuleSet)
+    if tuple(sc.start_ne_m) != (0.0, 0.0):
+        raise ValueError(
+            f"scenario {sc.name}: start {sc.start_ne_m} must be (0, 0), PX4's boot position"
+        )
+    if not launcher.exists():
+        raise FileNotFoundError(f"no PX4 SITL launcher at {launcher}")
+    seed = sc.seed if seed is None else seed
+    scene = Scene(sc, seed=seed)
+    i = free_instance()
+    cfg = fit_map(cfg, sc)
+    modes = cfg.modes
+    if low_battery:
+        modes = modes.model_copy(update={"low_battery_percent": PX4_LOW_BATTERY_PERCENT})
+    cfg = cfg.model_copy(
+        update={
+            "modes": modes,
+            "vehicle": cfg.vehicle.model_copy(
+                update={
+                    "connection_url": f"udpin://0.0.0.0:{14540 + i}",
+                    "speed_error_fraction": max(
+                        cfg.vehicle.speed_error_fraction, PX4_SPEED_ERROR_FRACTION
+                    ),
+                    "position_error_m": max(cfg.vehicle.position_error_m, PX4_POSITION_ERROR_M),
+                }
+            ),
+        }
+    )
+    px4 = Px4Process(
+        launcher, i, out / "px4", battery_params(sc.battery.start_percent, low_battery)
+    )
+    tap = TruthTap(19410 + i)
+    try:
+        tap.start()
+        px4.wait_ready()
+        tap.wait()
+        camera = SimCamera(scene, cfg.camera, tap.pose, None, seed=seed)
+        meta: dict[str, Any] = {
+            "scenario": sc.name,
+            "seed": seed,
+            "simulated": True,
+            "px4": {
+                "instance": i,
+                "launcher": str(launcher),
+                "low_battery_case": low_battery,
+                "agent_low_battery_percent": modes.low_battery_percent,
+                "speed_error_fraction": cfg.vehicle.speed_error_fraction,
+                "position_error_m": cfg.vehicle.position_error_m,
+                "truth": "SIH HIL_STATE_QUATERNION",
+            },
+            "start_ne_m": sc.start_ne_m,
+            "truth": {
+                "trees": [(t.north_m, t.east_m, t.radius_m) for t in scene.trees],
+                "stop_signs": [(s.ne_m[0], s.ne_m[1]) for s in sc.stop_signs],
+            },
+        }
+        return asyncio.run(_fly(cfg, rules, sc, camera, scene, tap, out, meta, TruthView))
+    finally:
+        tap.close()
+        px4.stop()
+
+
+async def _fly(
+    cfg: Any,
+    rules: Any,
+    sc: Any,
+    camera: Any,
+    scene: Any,
+    tap: TruthTap,
+    out: Path,
+    meta: dict[str, Any],
+    truth_view: Any,
+) -> Any:
+    from agent.runtime import Agent, RuntimeOptions
+    from agent.service import make_segmenter
+    from agent.vehicle import MavsdkVehicle
+
+    from .agent_sim import SimFrameFeed
+
+    vehicle = MavsdkVehicle(cfg.vehicle.connection_url, connect_timeout_s=60)
+    await vehicle.connect()
+    agent = Agent(
+        cfg,
+        rules,
+        vehicle,
+        SimFrameFeed(camera),
+        make_segmenter(cfg),
+        sc.goal_ne_m,
+        record_dir=out,
+        options=RuntimeOptions(offload=True),
+        truth=truth_view(scene),
+        true_state=tap.state,
+        meta=meta,
+    )
+    async with agent:
+        try:
+            return await agent.run()
+        except asyncio.CancelledError:
+            agent.outcome.reason = "stopped"
+            await agent.pilot.safe_hold("stopped")
+            return agent.outcome
