@@ -344,8 +344,10 @@ class Flight:
             return
         new = self.rules.modes[mode]
         margin = plan_margin_m(self.world.grid.resolution_m) / 2  # for the belief's error
-        # below the new limit with the shield's margin (the estimate reads low at speed)
-        if dist_o_m < new.clearance_m + margin or speed_kph >= 0.85 * new.speed_limit_kph:
+        # below the new limit with the shield's margin (the estimate reads low at speed; on
+        # a vehicle with a measured speed error, by up to that fraction)
+        true_kph = speed_kph * (1.0 + self.p.speed_error_fraction)
+        if dist_o_m < new.clearance_m + margin or true_kph >= 0.85 * new.speed_limit_kph:
             return
         self._deferred = None
         self.finish_monitors()

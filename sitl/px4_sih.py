@@ -80,11 +80,13 @@ PX4_LOW_BATTERY_PERCENT = 90.0
 
 # Measured on this PX4 SITL build flying the paper scenario (2026-12-16, two flights,
 # docs/BENCHMARKS.md "Real PX4"): true ground speed over PX4's estimate at cruise p99 1.28 and
-# 1.30; true position from the agent's estimate p90 1.09 and 1.04 m in the air. The PX4 runs
-# fly with these as the vehicle's error margins (`vehicle.speed_error_fraction`,
-# `vehicle.position_error_m`): the shield's cap and the planner's buffer grow by them.
+# 1.30; true position from the agent's estimate in the air p90 1.04-1.09 m, max 1.47 and
+# 1.53 m (a CI flight with the p90 as its margin came 0.13 m inside R2's 1 m: the margin is
+# the maximum). The PX4 runs fly with these as the vehicle's error margins
+# (`vehicle.speed_error_fraction`, `vehicle.position_error_m`): the shield's cap and the
+# planner's buffer grow by them.
 PX4_SPEED_ERROR_FRACTION = 0.30
-PX4_POSITION_ERROR_M = 1.0
+PX4_POSITION_ERROR_M = 1.5
 
 
 class Px4Process:

@@ -233,9 +233,11 @@ def aggregate_results(results: Iterable[dict[str, Any]]) -> dict[str, Any]:
                         rho = math.inf if rho == "inf" else -math.inf if rho == "-inf" else None
                     if rho is None:
                         continue
-                    rules.setdefault(f"{rid}/{mode}", {"values": [], "kind": m["kind"]})[
-                        "values"
-                    ].append(float(rho))
+                    d = rules.setdefault(
+                        f"{rid}/{mode}", {"values": [], "kind": m["kind"], "triggered": 0}
+                    )
+                    d["values"].append(float(rho))
+                    d["triggered"] += bool(m.get("triggered", True))
         table = {}
         for key, d in sorted(rules.items()):
             v = np.array(d["values"])
@@ -244,6 +246,7 @@ def aggregate_results(results: Iterable[dict[str, Any]]) -> dict[str, Any]:
             table[key] = {
                 "kind": d["kind"],
                 "runs": len(v),
+                "triggered_runs": d["triggered"],  # the rest held vacuously (not tested)
                 "mean_robustness": float(v[np.isfinite(v)].mean())
                 if np.isfinite(v).any()
                 else None,
@@ -310,7 +313,9 @@ def write_comparison(agg: dict[str, Any], out: Path) -> list[Path]:
         lines.append(f"| {row} | " + " | ".join(_cell(v) for v in vals) + " |")
     lines += [
         "",
-        "Per rule and mode: mean robustness / worst / violation frequency [95 % CI]",
+        "Per rule and mode: mean robustness / worst / violation frequency [95 % CI] / "
+        "triggered in (runs where the rule's condition held at all; the others held it "
+        "vacuously, untested)",
         "",
         "| rule/mode | " + " | ".join(labels) + " |",
         "|---|" + "---|" * len(labels),
@@ -325,7 +330,8 @@ def write_comparison(agg: dict[str, Any], out: Path) -> list[Path]:
             lo, hi = r["ci95"]
             cells.append(
                 f"{_cell(r['mean_robustness'])} / {_cell(r['worst'])} / "
-                f"{r['violation_frequency']:.2f} [{lo:.2f}, {hi:.2f}]"
+                f"{r['violation_frequency']:.2f} [{lo:.2f}, {hi:.2f}] / "
+                f"triggered in {r.get('triggered_runs', r['runs'])} of {r['runs']}"
             )
         lines.append(f"| {k} | " + " | ".join(cells) + " |")
     figs = []

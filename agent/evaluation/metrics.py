@@ -25,6 +25,7 @@ import numpy as np
 from ..rules import RuleSet
 from ..stl import Always, Formula, robustness
 from ..stl.offline import as_trace, evaluate_all
+from ..stl.syntax import Implies
 
 
 @dataclass(frozen=True)
@@ -43,6 +44,9 @@ class RuleMetrics:
     first_violation_s: float | None  # from the segment start
     t0_s: float
     samples: int
+    # an implication rule G(A -> B) whose A never held in the segment is vacuously true:
+    # "not triggered", never a pass with a margin (rules without an antecedent: True)
+    triggered: bool = True
 
 
 @dataclass
@@ -77,6 +81,27 @@ def body_series(phi: Formula, signals: Mapping[str, np.ndarray], dt: float) -> n
         phi = phi.arg
     arrays, n = as_trace(phi, signals)
     return np.asarray(evaluate_all(phi, arrays, n, dt)[phi], float)
+
+
+def antecedent(phi: Formula) -> Formula | None:
+    """A of a rule G[0,inf](A -> B), else None."""
+    full = isinstance(phi, Always) and phi.lo == 0 and math.isinf(phi.hi)
+    if full and isinstance(phi, Always) and isinstance(phi.arg, Implies):
+        return phi.arg.left
+    return None
+
+
+def triggered(
+    phi: Formula, signals: Mapping[str, np.ndarray], dt: float, segment: tuple[int, int]
+) -> bool:
+    """Whether the rule's antecedent held (robustness > 0) at some sample of `segment`."""
+    ante = antecedent(phi)
+    if ante is None:
+        return True
+    arrays, n = as_trace(ante, signals)
+    rho = np.asarray(evaluate_all(ante, arrays, n, dt)[ante], float)
+    a, b = segment
+    return bool((rho[a:b] > 0).any())
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -131,6 +156,7 @@ def rule_metrics(
         first,
         t0_s,
         b - a,
+        triggered(phi, signals, dt, (a, b)),
     )
 
 

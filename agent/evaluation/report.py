@@ -45,6 +45,7 @@ def summary(rec: Record, metrics: RunMetrics) -> dict[str, Any]:
             "mean_violation": r.mean_violation,
             "violation_s": r.violation_s,
             "first_violation_s": r.first_violation_s,
+            "triggered": r.triggered,
         }
     return jsonable(
         {
@@ -248,12 +249,24 @@ def markdown(rec: Record, metrics: RunMetrics, figures: list[Path]) -> str:
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in sorted(m.rules, key=lambda r: (r.kind == "soft", r.priority, r.rule_id, r.t0_s)):
+        if not r.triggered:  # vacuous: nothing to judge, so no robustness to show
+            lines.append(
+                f"| {r.rule_id} | {r.mode} | {r.kind} | {r.priority} | **not triggered** | "
+                f"n/a | n/a | n/a | 0 | 0.0 |"
+            )
+            continue
         lines.append(
             f"| {r.rule_id} | {r.mode} | {r.kind} | {r.priority} | {_fmt(r.robustness)} | "
             f"{_fmt(r.worst)} | {_fmt(r.mean_margin)} | {_fmt(r.mean_violation)} | "
             f"{r.violations} | {r.violation_s:.1f} |"
         )
-    lines += ["", "Soft rules are preferences (costs), reported, never enforced.", ""]
+    lines += [
+        "",
+        "Soft rules are preferences (costs), reported, never enforced. A rule `G(A -> B)` "
+        "whose condition A never held in that mode (e.g. no stop sign in view) is **not "
+        "triggered**: it was not tested, which is not a pass.",
+        "",
+    ]
     for f in figures:
         lines += [f"![{f.stem}]({f.name})", ""]
     kinds = ("mode_switched", "replan", "violation", "task_failed", "camera_lost", "plan_failed")

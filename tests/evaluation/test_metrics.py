@@ -135,3 +135,20 @@ def test_aggregate_and_wilson() -> None:
     assert lo < 0.5 < hi
     assert wilson(0, 10)[0] == 0.0 and wilson(10, 10)[1] == 1.0
     assert math.isclose(sum(wilson(5, 10)) / 2, 0.5, abs_tol=1e-9)
+
+
+def test_a_rule_whose_condition_never_held_is_not_triggered() -> None:
+    """A flight that never meets a stop sign reports R4.1 "not triggered", not a pass."""
+    from agent.evaluation.metrics import rule_metrics, triggered
+    from agent.stl import parse
+
+    n, dt = 50, 0.1
+    never = {"stop_obs": np.zeros(n), "slow": np.zeros(n), "stopped": np.zeros(n)}
+    phi = parse("G[0,inf](stop_obs -> (F[0,2] slow & F[0,2] stopped))")
+    m = rule_metrics("R4.1", "normal", "hard", 2, phi, never, dt)
+    assert not m.triggered and m.violations == 0
+    met = {**never, "stop_obs": np.r_[np.zeros(20), np.ones(5), np.zeros(25)]}
+    assert triggered(phi, met, dt, (0, n))
+    assert not triggered(phi, met, dt, (30, n))  # per mode segment
+    speed = parse("G[0,inf](speed_kph < 5)")  # no condition: always tested
+    assert rule_metrics("R1", "normal", "hard", 1, speed, {"speed_kph": np.ones(n)}, dt).triggered
