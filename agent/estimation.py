@@ -57,7 +57,12 @@ class StateEstimator:
         pos_std_m: float = 0.1,
         vel_std_m_s: float = 0.1,
         gate_probability: float = 0.9999,
-        reset_after: int = 15,
+        # PX4's telemetry is its EKF's estimate, smooth: a sustained innovation is motion the
+        # constant-velocity model did not predict (take-off, braking), not a glitch. With 15
+        # the rejected samples let the prediction run away (NIS rising 28 -> 52 over 0.35 s
+        # on PX4 SITL, the estimate frozen half a metre short in the climb); after 3 samples
+        # in a row the filter follows them, while a single glitch is still rejected
+        reset_after: int = 3,
     ) -> None:
         self.q = accel_noise_m_s2
         self.R = np.diag([pos_std_m**2] * 3 + [vel_std_m_s**2] * 3)

@@ -138,7 +138,26 @@ class MavsdkVehicle(TelemetryHub):
                 self._pump(self.system.is_connected_state(), self.connected.publish),
                 name="mavsdk-connection",
             ),
+            asyncio.create_task(self._request_rates(), name="mavsdk-rates"),
         ]
+
+    # PX4 sends BATTERY_STATUS to an offboard link at 0.5 Hz: the 2 s low-battery dwell would
+    # need two samples and switch 2-4 s late (measured on PX4 SITL, issue 14)
+    RATES_HZ = {"battery": 4.0}
+
+    async def _request_rates(self) -> None:
+        """Ask PX4 for the streams at the rates the agent needs; a refusal is logged, and
+        the agent flies on the default rates."""
+        for stream, hz in self.RATES_HZ.items():
+            try:
+                await asyncio.wait_for(
+                    getattr(self.telemetry, f"set_rate_{stream}")(hz), self.command_timeout_s
+                )
+                log.info("telemetry rate set", stream=stream, rate_hz=hz)
+            except asyncio.CancelledError:
+                raise
+            except Exception as e:
+                log.warning("telemetry rate not set", stream=stream, rate_hz=hz, error=str(e))
 
     async def _pump(self, stream: AsyncIterator[Any], fn: Callable[[Any], None]) -> None:
         try:

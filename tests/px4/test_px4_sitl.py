@@ -109,5 +109,17 @@ async def test_preflight_reads_px4s_disarmed_on_the_ground(px4: subprocess.Popen
                 await asyncio.sleep(0.1)
             assert not p.status.armed and p.status.landed_state == "ON_GROUND"
             assert not p.engaged  # nothing was commanded, so nothing is held on exit
+            # the battery at the rate the agent asked for (PX4's default to us: 0.5 Hz)
+            seen: list[float] = []
+
+            async def count() -> None:
+                async for b in v.batteries():
+                    seen.append(b.t_s)
+
+            task = asyncio.create_task(count())
+            await asyncio.sleep(4.0)
+            task.cancel()
+            assert len(seen) >= 8, f"{len(seen)} battery samples in 4 s"
+
     finally:
         await v.close()
