@@ -327,13 +327,18 @@ class Pilot:
     async def start(self, altitude_m: float) -> None:
         """Healthy, armed, at altitude, in offboard with a zero setpoint streaming."""
         await self.vehicle.wait_healthy(self.cfg.health_timeout_s)
+        # the climb is judged from where the estimate puts the ground: PX4's barometric
+        # altitude drifts on the ground (its local down read +0.45 m there on PX4 SITL, and
+        # PX4 climbs 5 m above that, to -4.6 m, which a check against -4.7 m never saw)
+        ground_d = self.estimate().pos_ned_m[2] if self.estimator.ready else 0.0
         self.engaged = True
         await self.vehicle.arm()
         await self.vehicle.takeoff(altitude_m)
         t_end = self.clock.now() + 30.0
         while True:
             await self.clock.sleep(0.1)
-            if self.estimator.ready and self.estimate().pos_ned_m[2] < -(altitude_m - 0.3):
+            climbed = ground_d - self.estimate().pos_ned_m[2] if self.estimator.ready else 0.0
+            if climbed > altitude_m - 0.3:
                 break
             if self.clock.now() > t_end:
                 raise PilotError(f"did not reach {altitude_m} m within 30 s")
