@@ -30,7 +30,6 @@ import hmac
 import json
 import math
 import random
-import ssl
 import time
 from collections import deque
 from collections.abc import Callable
@@ -196,25 +195,10 @@ class GroundLink:
 
     # -- connection -----------------------------------------------------------------------
     def _client(self) -> aiomqtt.Client:
-        tls = None
-        if self.cfg.tls:
-            tls = aiomqtt.TLSParameters(
-                ca_certs=str(self.cfg.ca_file) if self.cfg.ca_file else None,
-                certfile=str(self.cfg.cert_file) if self.cfg.cert_file else None,
-                keyfile=str(self.cfg.key_file) if self.cfg.key_file else None,
-                cert_reqs=ssl.CERT_REQUIRED,
-            )
-        pw = self.cfg.password.get_secret_value() if self.cfg.password else None
-        return aiomqtt.Client(
-            self.cfg.host,
-            self.cfg.port,
-            username=self.cfg.username,
-            password=pw,
-            tls_params=tls,
-            will=aiomqtt.Will(f"{self.base}/status", b"offline", qos=1, retain=True),
-            keepalive=10,
-            timeout=5,
-        )
+        from .groundstation import client_for
+
+        will = aiomqtt.Will(f"{self.base}/status", b"offline", qos=1, retain=True)
+        return client_for(self.cfg, will=will, keepalive=10)
 
     async def run(self) -> None:
         """Connect, serve, and reconnect with jittered backoff for as long as the agent runs."""

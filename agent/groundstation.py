@@ -27,7 +27,9 @@ def signed(cfg: MqttConfig, vehicle_id: str, command: dict[str, Any]) -> dict[st
     return sign(key, command, vehicle_id, time.time())
 
 
-def client_for(cfg: MqttConfig) -> aiomqtt.Client:
+def client_for(cfg: MqttConfig, **extra: Any) -> aiomqtt.Client:
+    """An aiomqtt client with the config's broker, credentials and TLS (the agent's link
+    adds its last will and keepalive through `extra`)."""
     tls = None
     if cfg.tls:
         tls = aiomqtt.TLSParameters(
@@ -37,8 +39,9 @@ def client_for(cfg: MqttConfig) -> aiomqtt.Client:
             cert_reqs=ssl.CERT_REQUIRED,
         )
     pw = cfg.password.get_secret_value() if cfg.password else None
+    kw: dict[str, Any] = {"timeout": 5, **extra}
     return aiomqtt.Client(
-        cfg.host, cfg.port, username=cfg.username, password=pw, tls_params=tls, timeout=5
+        cfg.host, cfg.port, username=cfg.username, password=pw, tls_params=tls, **kw
     )
 
 

@@ -58,7 +58,7 @@ def free_instance(first: int = 0) -> int:
     raise RuntimeError("no free PX4 SITL instance (UDP 14540-14549 / 19410-19419 all taken)")
 
 
-def battery_params(start_percent: float, low_battery: bool) -> dict[str, str]:
+def battery_params(low_battery: bool) -> dict[str, str]:
     """PX4 parameters for the run: PX4's own low-battery failsafe only warns (the agent's
     switch is what is tested); SIH's battery starts full and drains linearly over
     SIM_BAT_DRAIN seconds to SIM_BAT_MIN_PCT. With `low_battery` it crosses 70 % about 33 s
@@ -253,9 +253,7 @@ def fly_px4(
             ),
         }
     )
-    px4 = Px4Process(
-        launcher, i, out / "px4", battery_params(sc.battery.start_percent, low_battery)
-    )
+    px4 = Px4Process(launcher, i, out / "px4", battery_params(low_battery))
     tap = TruthTap(19410 + i)
     try:
         tap.start()

@@ -132,3 +132,12 @@ def test_governor_does_not_wind_up_while_braking_to_a_new_limit():
     for _ in range(10):  # under the cap now: a real disturbance is compensated again
         sh.govern(cap * 0.99, 0.05)
     assert sh.trim_m_s > 0
+
+
+def test_measured_speed_error_lowers_the_cap_so_the_true_speed_stays_under() -> None:
+    from agent.control import ShieldLimits
+
+    plain = ShieldLimits.for_vehicle(5.0)
+    assert plain.max_horizontal_m_s == ShieldLimits(5.0).max_horizontal_m_s
+    px4 = ShieldLimits.for_vehicle(5.0, 0.3)  # PX4 flies up to 30 % faster than it says
+    assert px4.max_horizontal_m_s * 1.3 == pytest.approx(plain.max_horizontal_m_s)

@@ -139,3 +139,16 @@ def test_rendered_tree_lands_in_the_right_cells():
     assert abs(area - np.pi * 0.25) / (np.pi * 0.25) < 0.3
     assert cm.lethal[grid.cell_of(12.0, 3.0)]
     assert not cm.lethal[grid.cell_of(12.0, 5.0)]  # 2 m away: outside the 1 m buffer
+
+
+def test_the_planners_buffer_grows_by_the_measured_position_error() -> None:
+    from agent.config import load_config
+    from agent.rules import load_rules
+    from agent.world_model import WorldModel
+
+    cfg = load_config("config/agent.yaml")
+    rules = load_rules(cfg.rules_file)
+    base = WorldModel(cfg, rules, "normal").params_for(rules.modes["normal"]).clearance_m
+    veh = cfg.vehicle.model_copy(update={"position_error_m": 1.5})
+    wide = WorldModel(cfg.model_copy(update={"vehicle": veh}), rules, "normal")
+    assert wide.params_for(rules.modes["normal"]).clearance_m == pytest.approx(base + 1.5)
