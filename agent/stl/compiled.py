@@ -27,6 +27,7 @@ import numpy as np
 
 from .offline import SignalError, evaluate_all
 from .operators import index0_cone
+from .pending import PendingBounds, fold_window0
 from .ranges import Interval, static_ranges
 from .syntax import (
     Always,
@@ -75,6 +76,7 @@ class _Gen:
             self.H[f] = self._horizon(f)
         self.h_max = max(self.H.values(), default=0)
         self.state: list[tuple[str, str]] = []  # (name, initial value expression)
+        self.folded: list[Always | Eventually] = []  # cone windows with a pending child
         self.body: list[str] = []
 
     def _horizon(self, f: Formula) -> int:
@@ -220,7 +222,8 @@ class _Gen:
         return f"lo{i}", f"hi{i}"
 
     def _window_bounds(self, f: Always | Eventually, i: int) -> None:
-        """Inline `operators.window_bounds0`, folding the static child range."""
+        """Bounds at index 0 from the accumulator: inline when the child is a predicate-level
+        stream (never pending), else through `pending.fold_window0` (`folds[i]`)."""
         lo_k, hi_k = window_samples(f.lo, f.hi, self.dt)
         c_lo, c_hi = self.rng[f.arg]
         d = 2
@@ -229,6 +232,10 @@ class _Gen:
             self.emit(f"lo{i} = hi{i} = acc{i}", 3)
             self.emit("else:", 2)
             d = 3
+        if self.H[f.arg] > 0:
+            self.folded.append(f)
+            self.emit(f"lo{i}, hi{i} = fold{i}(acc{i}, seen{i}, m)", d)
+            return
         if isinstance(f, Always):
             unseen = "INF" if c_hi == INF else f"({_f(c_hi)} if {lo_k} < m else INF)"
             self.emit(f"hi{i} = acc{i} if seen{i} else {unseen}", d)
@@ -262,8 +269,10 @@ class _Gen:
         state_names = [n for n, _ in self.state] + ["m", "vlo", "vhi", "verdict"]
         init = "\n".join(f"    {n} = {e}" for n, e in self.state)
         body = "\n".join(self.body)
+        fold_init = "\n".join(f"    fold{self.idx[f]} = folds[{self.idx[f]}]" for f in self.folded)
         return f"""
-def factory(INF, NAN, deque, SignalError, Verdict, ring):
+def factory(INF, NAN, deque, SignalError, Verdict, ring, folds):
+{fold_init}
     m = 0
     vlo, vhi = -INF, INF
     verdict = Verdict(-INF, INF, "undecided")
@@ -327,10 +336,27 @@ class CompiledMonitor:
         exec(compile(self.source, f"<stl monitor {phi}>", "exec"), namespace)
         self._ring: deque[tuple[float, ...]] = deque(maxlen=gen.h_max + 1)
         update, state = namespace["factory"](
-            INF, math.nan, deque, SignalError, verdict_type, self._ring
+            INF, math.nan, deque, SignalError, verdict_type, self._ring, self._folds(gen)
         )
         self.update: Callable[[Mapping[str, float]], Any] = update
         self._state: Callable[[], dict[str, Any]] = state
+
+    def _folds(self, gen: _Gen) -> dict[int, Callable[[float, bool, int], Interval]]:
+        """Per cone window with a pending child: its index-0 bounds (`fold_window0`)."""
+        pend = PendingBounds([f.arg for f in gen.folded], gen.rng, gen.names, self._ring, gen.dt)
+
+        def make(f: Always | Eventually) -> Callable[[float, bool, int], Interval]:
+            is_min, window = isinstance(f, Always), window_samples(f.lo, f.hi, gen.dt)
+            child, h, c_rng = f.arg, gen.H[f.arg], gen.rng[f.arg]
+
+            def fold(acc: float, seen: bool, m: int) -> Interval:
+                count = m - h if m > h else 0
+                pending = pend.get(child, m) if count < m else None
+                return fold_window0(is_min, window, acc, seen, count, m, pending, c_rng)
+
+            return fold
+
+        return {gen.idx[f]: make(f) for f in gen.folded}
 
     @property
     def samples(self) -> int:

@@ -46,7 +46,7 @@ class _ReferenceMonitor:
     """The reference operators (`operators.py`) behind the same interface as the compiled one."""
 
     def __init__(self, phi: Formula, dt: float, ranges: Mapping[str, Interval]) -> None:
-        self._ops, self._root = build(phi, ranges, dt)
+        self._ops, self._root, self._ring = build(phi, ranges, dt)
         self._ranges = ranges
         self._signals = tuple(sorted(signals_of(phi)))
         self.samples = 0
@@ -65,6 +65,8 @@ class _ReferenceMonitor:
                 )
         self.samples += 1
         m = self.samples
+        if self._ring is not None:
+            self._ring.append(tuple(sample[n] for n in self._signals))
         for op in self._ops:
             op.step(sample, m)
         lo, hi = self._root.bounds0(m)
@@ -81,7 +83,8 @@ class _ReferenceMonitor:
         return float(self._root.first)
 
     def stored_values(self) -> int:
-        return sum(op.stored_values() for op in self._ops)
+        ring = len(self._ring) * len(self._signals) if self._ring is not None else 0
+        return sum(op.stored_values() for op in self._ops) + ring
 
 
 class OnlineMonitor:

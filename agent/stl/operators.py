@@ -18,6 +18,7 @@ import numpy as np
 
 from .extrema import INF, SlidingExtrema
 from .offline import pred_robustness, until
+from .pending import PendingBounds, fold_window0
 from .ranges import Interval, static_ranges
 from .syntax import (
     Always,
@@ -31,6 +32,8 @@ from .syntax import (
     Pred,
     Until,
     children,
+    horizon_samples,
+    signals_of,
     subformulas,
     window_samples,
 )
@@ -174,7 +177,9 @@ class _Binary(_Op):
 class _Window(_Op):
     """G[lo,hi] (min) or F[lo,hi] (max) over the child's finalised values."""
 
-    __slots__ = ("child", "is_min", "lo", "hi", "ext", "j", "acc0", "seen0", "stored")
+    __slots__ = (
+        "child", "is_min", "lo", "hi", "ext", "j", "acc0", "seen0", "stored", "pend", "child_f"
+    )
 
     def __init__(self, child: _Op, is_min: bool, lo: int, hi: int | None) -> None:
         super().__init__()
@@ -184,6 +189,8 @@ class _Window(_Op):
         self.acc0 = INF if is_min else -INF
         self.seen0 = 0
         self.stored: list[float] = []
+        self.pend: PendingBounds | None = None  # set on cone windows: the child's pending bounds
+        self.child_f: Formula | None = None
 
     def _agg(self) -> float:
         return self.ext.min if self.is_min else self.ext.max
@@ -232,21 +239,14 @@ class _Window(_Op):
     def bounds0(self, m: int) -> Interval:
         if self.count:
             return (self.first, self.first)
-        return window_bounds0(self.is_min, self.acc0, self.seen0 > 0, self.lo < m, self.child.range)
-
-
-def window_bounds0(
-    is_min: bool, acc: float, seen: bool, exists: bool, child_range: Interval
-) -> Interval:
-    """Bounds of G (is_min) or F at index 0 from the child values folded in so far (`acc`),
-    whether any was (`seen`), and whether the window is non-empty in every continuation
-    (`exists`: its first index is inside the trace already)."""
-    c_lo, c_hi = child_range
-    if is_min:
-        hi = acc if seen else (c_hi if exists else INF)
-        return (acc if acc < c_lo else c_lo, hi)
-    lo = acc if seen else (c_lo if exists else -INF)
-    return (lo, acc if acc > c_hi else c_hi)
+        c = self.child.count
+        pending = None
+        if c < m and self.pend is not None and self.child_f is not None:
+            pending = self.pend.get(self.child_f, m)
+        return fold_window0(
+            self.is_min, (self.lo, self.hi), self.acc0, self.seen0 > 0, c, m, pending,
+            self.child.range,
+        )
 
 
 class _Until(_Op):
@@ -316,8 +316,12 @@ class _Until(_Op):
         return (best, max(best, min(self.b.range[1], self.runa0)))
 
 
-def build(phi: Formula, ranges: Mapping[str, Interval], dt: float) -> tuple[list[_Op], _Op]:
-    """Operators for every distinct sub-formula, children first, and the root."""
+def build(
+    phi: Formula, ranges: Mapping[str, Interval], dt: float
+) -> tuple[list[_Op], _Op, deque[tuple[float, ...]] | None]:
+    """Operators for every distinct sub-formula, children first, the root, and the ring of
+    last samples (signals in sorted name order) that the cone windows' pending bounds read,
+    or None when no cone window has a child that can be pending."""
     ops: dict[Formula, _Op] = {}
     order: list[_Op] = []
     rng = static_ranges(phi, ranges, dt)
@@ -345,7 +349,23 @@ def build(phi: Formula, ranges: Mapping[str, Interval], dt: float) -> tuple[list
     cone = index0_cone(phi)
     for f, op in ops.items():
         op.index0_only = f in cone
-    return order, ops[phi]
+    targets = [
+        f.arg
+        for f in cone
+        if isinstance(f, (Always, Eventually)) and horizon_samples(f.arg, dt) > 0
+    ]
+    if not targets:
+        return order, ops[phi], None
+    finite = [h for g in ops if g not in cone and math.isfinite(h := horizon_samples(g, dt))]
+    ring: deque[tuple[float, ...]] = deque(maxlen=int(max(finite, default=0)) + 1)
+    pend = PendingBounds(targets, rng, sorted(signals_of(phi)), ring, dt)
+    for t in targets:
+        for f in cone:
+            if isinstance(f, (Always, Eventually)) and f.arg == t:
+                w = ops[f]
+                assert isinstance(w, _Window)
+                w.pend, w.child_f = pend, t
+    return order, ops[phi], ring
 
 
 def index0_cone(phi: Formula) -> frozenset[Formula]:

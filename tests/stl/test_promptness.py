@@ -15,7 +15,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from agent.stl import Always, And, Eventually, OnlineMonitor, Or, Pred, robustness
+from agent.stl import Always, And, Eventually, Implies, OnlineMonitor, Or, Pred, robustness
 from agent.stl.syntax import horizon_samples
 
 DT = 1.0
@@ -83,15 +83,39 @@ def test_status_is_decided_exactly_when_certain(phi, values, compiled) -> None:
         assert v.status == certain, (k, v, (lo, hi))  # prompt, and never early
 
 
-def test_known_gap_nested_windows_decide_late() -> None:
-    """Known limitation (issue 16): a temporal operator under another one reports its value
-    only once its window has been seen, so `G[0,0](G[0,1](x > 0))` after x = -1 is certainly
-    violated (every continuation gives at most -1) but the monitor still says undecided
-    until the next sample. This test pins the current behaviour; the oracle above covers
-    the formulas for which the monitor is exactly prompt."""
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    phi=NESTED,
+    values=st.lists(st.tuples(st.integers(-2, 2), st.integers(-2, 2)), min_size=1, max_size=14),
+    compiled=st.booleans(),
+)
+def test_nested_status_is_decided_exactly_when_certain(phi, values, compiled) -> None:
+    """Temporal operators under temporal operators: the pending inner values are bounded by
+    what has been seen of their windows (`pending.py`), not by their static ranges."""
+    test_status_is_decided_exactly_when_certain.hypothesis.inner_test(phi, values, compiled)
+
+
+def test_nested_window_decides_at_the_sample_that_makes_it_certain() -> None:
+    """`G[0,0](G[0,1](x > 0))` after x = -1: every continuation gives at most -1, so the
+    verdict is `violated` at that sample (it was undecided until the next one while the
+    inner window's value was bounded by its static range)."""
     phi = Always(Always(Pred((("x", 1.0),), ">", 0.0), 0.0, 1.0), 0.0, 0.0)
     lo, hi = oracle(phi, {"x": [-1.0], "y": [0.0]}, 1)
     assert hi == -1.0
-    mon = OnlineMonitor(phi, DT, ranges=RANGES)
-    assert mon.update({"x": -1.0, "y": 0.0}).status == "undecided"
-    assert mon.update({"x": 2.0, "y": 0.0}).status == "violated"
+    for compiled in (True, False):
+        mon = OnlineMonitor(phi, DT, ranges=RANGES, compiled=compiled)
+        v = mon.update({"x": -1.0, "y": 0.0})
+        assert (v.status, v.upper) == ("violated", -1.0)
+
+
+def test_stop_rule_is_violated_when_the_vehicle_moves_at_the_stop() -> None:
+    """R4.2's shape, `G(at_stop -> G[0,3] stopped)`: moving at the stop is a violation at
+    that sample, not 3 s later when the inner window closes."""
+    at, stopped = Pred((("x", 1.0),), ">", 0.0), Pred((("y", 1.0),), ">", 0.0)
+    phi = Always(Implies(at, Always(stopped, 0.0, 3.0)), 0.0, math.inf)
+    for compiled in (True, False):
+        mon = OnlineMonitor(phi, DT, ranges=RANGES, compiled=compiled)
+        assert mon.update({"x": -1.0, "y": -1.0}).status == "undecided"
+        assert mon.update({"x": 1.0, "y": 1.0}).status == "undecided"
+        v = mon.update({"x": -1.0, "y": -1.0})  # still inside the pause after the stop
+        assert (v.status, v.upper) == ("violated", -1.0)
