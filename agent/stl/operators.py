@@ -178,7 +178,17 @@ class _Window(_Op):
     """G[lo,hi] (min) or F[lo,hi] (max) over the child's finalised values."""
 
     __slots__ = (
-        "child", "is_min", "lo", "hi", "ext", "j", "acc0", "seen0", "stored", "pend", "child_f"
+        "child",
+        "is_min",
+        "lo",
+        "hi",
+        "ext",
+        "j",
+        "acc0",
+        "seen0",
+        "stored",
+        "pend",
+        "child_f",
     )
 
     def __init__(self, child: _Op, is_min: bool, lo: int, hi: int | None) -> None:
@@ -244,7 +254,13 @@ class _Window(_Op):
         if c < m and self.pend is not None and self.child_f is not None:
             pending = self.pend.get(self.child_f, m)
         return fold_window0(
-            self.is_min, (self.lo, self.hi), self.acc0, self.seen0 > 0, c, m, pending,
+            self.is_min,
+            (self.lo, self.hi),
+            self.acc0,
+            self.seen0 > 0,
+            c,
+            m,
+            pending,
             self.child.range,
         )
 

@@ -7,13 +7,13 @@ trace ending now. A pending value is still partly known (`G[0,3] stopped` at a s
 operator that bounded it by the static range alone decided late: `G(at_stop -> G[0,3]
 stopped)` reported a violation 3 s after it was certain.
 
-`interval_all` is the interval semantics over a suffix of the trace whose continuation is
-unknown (any length, signals within their declared ranges): each sub-formula gets (lo, hi)
+`PendingBounds` evaluates the interval semantics over a suffix of the trace whose continuation
+is unknown (any length, signals within their declared ranges): each sub-formula gets (lo, hi)
 arrays. Exact where the window lies inside the suffix; at the suffix end, windows that may
 still grow take the child's static range on the side where growing can move them, and
 windows that may stay empty the empty value (+inf for G, -inf for F). `fold_window0` folds
 the pending part into the index-0 bounds of a top-level (cone) `G`/`F`. Both monitors (the
-compiled one and the reference operators) use these two functions.
+compiled one and the reference operators) use both.
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
+from .offline import pred_robustness
 from .ranges import Interval
 from .syntax import (
     Always,
@@ -38,68 +39,10 @@ from .syntax import (
     subformulas,
     window_samples,
 )
-from .offline import pred_robustness
 from .windows import window_max, window_min
 
 INF = math.inf
 Arrays = tuple[np.ndarray, np.ndarray]
-
-
-def interval_all(
-    targets: Sequence[Formula],
-    rng: Mapping[Formula, Interval],
-    arrays: Mapping[str, np.ndarray],
-    n: int,
-    dt: float,
-) -> dict[Formula, Arrays]:
-    """(lo, hi) at every index of an n-sample suffix, for the targets and their parts."""
-    memo: dict[Formula, Arrays] = {}
-    for t in targets:
-        for f in subformulas(t):
-            if f not in memo:
-                memo[f] = _node(f, memo, rng, arrays, n, dt)
-    return memo
-
-
-def _node(
-    f: Formula,
-    memo: Mapping[Formula, Arrays],
-    rng: Mapping[Formula, Interval],
-    arrays: Mapping[str, np.ndarray],
-    n: int,
-    dt: float,
-) -> Arrays:
-    if isinstance(f, Const):
-        v = np.full(n, INF if f.value else -INF)
-        return v, v
-    if isinstance(f, Pred):
-        v = np.asarray(pred_robustness(f.op, linear_value(f, arrays), f.threshold), dtype=float)
-        return v, v
-    if isinstance(f, Not):
-        lo, hi = memo[f.arg]
-        return -hi, -lo
-    if isinstance(f, (And, Or, Implies)):
-        alo, ahi = memo[f.left]
-        if isinstance(f, Implies):
-            alo, ahi = -ahi, -alo
-        blo, bhi = memo[f.right]
-        agg = np.minimum if isinstance(f, And) else np.maximum
-        return agg(alo, blo), agg(ahi, bhi)
-    if isinstance(f, (Always, Eventually)):
-        a, b = window_samples(f.lo, f.hi, dt)
-        clo, chi = memo[f.arg]
-        r_lo, r_hi = rng[f.arg]
-        may_grow = np.ones(n, dtype=bool) if b is None else np.arange(n) + b >= n
-        if isinstance(f, Always):  # min: growing lowers lo; an empty window is +inf
-            lo = window_min(clo, a, b)
-            lo = np.where(may_grow, np.minimum(lo, r_lo), lo)
-            return lo, window_min(chi, a, b)
-        hi = window_max(chi, a, b)
-        hi = np.where(may_grow, np.maximum(hi, r_hi), hi)
-        return window_max(clo, a, b), hi
-    # U: its static range (sound; U is monitored by the reference operators only)
-    lo_s, hi_s = rng[f]
-    return np.full(n, lo_s), np.full(n, hi_s)
 
 
 class PendingBounds:
@@ -166,8 +109,11 @@ Step = Callable[[np.ndarray, list[Arrays], int], Arrays]
 
 
 def _compile(
-    f: Formula, slot: Mapping[Formula, int], rng: Mapping[Formula, Interval],
-    names: list[str], dt: float,
+    f: Formula,
+    slot: Mapping[Formula, int],
+    rng: Mapping[Formula, Interval],
+    names: list[str],
+    dt: float,
 ) -> Step:
     """One node of the interval semantics as a closure over its children's slots."""
     if isinstance(f, Const):
