@@ -105,24 +105,45 @@ def sim(
     px4_battery: Annotated[
         str, typer.Option(help="with --px4: 'low' (crosses the threshold midway) or 'normal'")
     ] = "low",
+    charge_compute: Annotated[
+        bool,
+        typer.Option(
+            "--charge-compute",
+            help="lockstep: count the agent's measured compute time as simulated time "
+            "(latencies as on this CPU; the record then differs from run to run)",
+        ),
+    ] = False,
+    force: Annotated[
+        bool, typer.Option("--force", help="write into a non-empty folder that is not a record")
+    ] = False,
 ) -> None:
     """Fly the full agent through a simulated scenario; write the record and the report.
-    With --px4 the vehicle is real PX4 SITL (SIH) and the report is judged on its truth."""
+
+    Lockstep is deterministic: the same scenario and seed give the same record, bit for bit.
+    `--seed N` flies trial N of `safenav eval` on that scenario (the scenario randomised as
+    the campaign does); without it the scenario file as written. With --px4 the vehicle is
+    real PX4 SITL (SIH) and the report is judged on its truth."""
     from sitl.scenario import ScenarioError, load_scenario, scenario_path
 
     from .evaluation import load_record
+    from .evaluation.campaign import randomised
+    from .evaluation.outdir import OutDirError, prepare_record_dir
     from .evaluation.report import write_report
     from .logs import configure_logging
+    from .yamlio import write_yaml
 
     cfg, rules = _load(config)
     configure_logging(cfg.logging.level, cfg.logging.json_output)
     try:
         sc = load_scenario(scenario_path(scenario))
-    except ScenarioError as e:
+        rec = prepare_record_dir(out, force)
+    except (ScenarioError, OutDirError) as e:
         typer.echo(f"error: {e}", err=True)
         raise typer.Exit(2) from None
-    out.mkdir(parents=True, exist_ok=True)
-    rec = out
+    if seed is not None:
+        sc = randomised(sc, seed)
+    flown = rec / "scenario.yaml"  # the scenario as flown: `--scenario` of a replay
+    write_yaml(flown, sc.model_dump(mode="json"))
     if px4 is not None:
         from sitl.px4_sih import fly_px4
 
@@ -138,13 +159,15 @@ def sim(
     elif lockstep:
         from sitl.agent_sim import fly_lockstep
 
-        run_ = fly_lockstep(sc, cfg, rules, seed=seed, record_dir=rec)
+        run_ = fly_lockstep(
+            sc, cfg, rules, seed=seed, record_dir=rec, charge_compute=charge_compute
+        )
         outcome = run_.outcome
         extra = {"simulated_s": run_.sim_s, "wall_s": run_.wall_s}
     else:
         from sitl.realtime import fly_realtime
 
-        outcome = fly_realtime(sc, cfg, rules, rec, scenario, seed, str(config))
+        outcome = fly_realtime(sc, cfg, rules, rec, str(flown), seed, str(config))
         extra = {}
     summ = write_report(load_record(rec), rules)
     summ.update(extra)
@@ -188,6 +211,14 @@ def evaluate(
     trigger_s: Annotated[
         float, typer.Option(help="with --faults matrix: the scenario's nominal battery trigger")
     ] = 28.0,
+    replay: Annotated[
+        int | None,
+        typer.Option(
+            help="rerun trial SEED of this campaign (each configuration and fault set) into "
+            "OUT/replay and compare it with the stored trial",
+            min=0,
+        ),
+    ] = None,
 ) -> None:
     """Lockstep trials across seeds, configurations and fault sets; the comparison tables."""
     from .evaluation.campaign import (
@@ -218,6 +249,8 @@ def evaluate(
             typer.echo(f"error: {e}", err=True)
             raise typer.Exit(2) from None
     out.mkdir(parents=True, exist_ok=True)
+    if replay is not None:
+        raise typer.Exit(_replay(plan_trials(scenario, [replay], configs, out, sets), out))
     trials = plan_trials(scenario, seed_list, configs, out, sets)
     results = run_campaign(trials, workers=workers, dask_address=dask)
     agg = aggregate_results(results)
@@ -231,6 +264,28 @@ def evaluate(
             indent=2,
         )
     )
+
+
+def _replay(trials: list[Any], out: Path) -> int:
+    """Rerun each trial into OUT/replay; 0 when every stored one was reproduced exactly."""
+    import dataclasses
+
+    from .evaluation.campaign import run_trial
+
+    code = 0
+    for t in trials:
+        again = dataclasses.replace(t, out=str(out / "replay"))
+        summ = run_trial(again)
+        stored = t.dir / "samples.f64"
+        if not stored.is_file():
+            verdict = "no stored trial to compare"
+        elif stored.read_bytes() == (again.dir / "samples.f64").read_bytes():
+            verdict = "identical to the stored trial"
+        else:
+            verdict, code = "DIFFERS from the stored trial", 1
+        brief = _brief(summ)
+        typer.echo(json.dumps({"trial": str(again.dir), "samples": verdict, **brief}))
+    return code
 
 
 def register(app: typer.Typer) -> None:

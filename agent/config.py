@@ -42,6 +42,10 @@ class VehicleConfig(_Section):
     # grow by them. 0 for our simulated vehicle, whose estimate is the truth plus 2 cm noise.
     speed_error_fraction: Annotated[float, Field(ge=0, le=1)] = 0.0
     position_error_m: Annotated[float, Field(ge=0, le=5)] = 0.0
+    # time constant of the vehicle's velocity response to offboard setpoints: the model the
+    # disturbance observer subtracts from the estimated ground velocity to find the wind the
+    # velocity loop leaves (commands are then offset by it); 0 turns the compensation off
+    velocity_response_tau_s: Annotated[float, Field(ge=0, le=5)] = 0.35
 
 
 class RatesConfig(_Section):

@@ -118,8 +118,20 @@ class Shield:
     def _note(self, what: str) -> None:
         self.events[what] = self.events.get(what, 0) + 1
 
-    def apply(self, sp: VelocitySetpoint, dt_s: float) -> tuple[VelocitySetpoint, list[str]]:
-        """The setpoint made safe, and what was changed (empty when it passed untouched)."""
+    def apply(
+        self,
+        sp: VelocitySetpoint,
+        dt_s: float,
+        disturbance_ne_m_s: tuple[float, float] = (0.0, 0.0),
+    ) -> tuple[VelocitySetpoint, list[str]]:
+        """The setpoint made safe, and what was changed (empty when it passed untouched).
+
+        `sp` is the wanted velocity over the ground. With an estimated disturbance d (wind,
+        gusts: `DisturbanceObserver`), the vehicle is commanded `sp - d`, so that it moves at
+        about `sp` over the ground; the cap applies to both the wanted ground speed and the
+        command. (Without this a tailwind added d to the capped command: the true speed
+        passed 3 km/h in low battery with 2.3 km/h commanded, and a zero-speed stop drifted
+        at 0.7 km/h, never `stopped`.)"""
         notes: list[str] = []
         values = (sp.north_m_s, sp.east_m_s, sp.down_m_s, sp.yaw_deg)
         if not all(math.isfinite(v) for v in values):
@@ -133,6 +145,12 @@ class Shield:
             self._note("speed")
             notes.append(f"horizontal speed {h:.2f} m/s clamped to {cap:.2f}")
             vn, ve = vn * cap / h, ve * cap / h
+        dn, de = disturbance_ne_m_s
+        if dn or de:
+            vn, ve = vn - dn, ve - de
+            h = math.hypot(vn, ve)
+            if h > cap:  # into the wind: the command stays under the cap too
+                vn, ve = vn * cap / h, ve * cap / h
         vmax = self.limits.max_vertical_m_s
         if abs(vd) > vmax:
             self._note("vertical")
@@ -158,6 +176,61 @@ class Shield:
         self.limits = limits
         self.trim_m_s = 0.0
         self.settling = True
+
+
+@dataclass
+class DisturbanceObserver:
+    """Estimates the horizontal velocity disturbance the vehicle's own velocity loop does not
+    reject (wind, gusts): the estimated ground velocity minus a model of the vehicle's
+    response to the commands sent (first order, `response_tau_s`, PX4's velocity loop),
+    low-passed over `filter_tau_s`. What it returns is that estimate led by its rate over the
+    loop's delay (response + filter): a command cancels the disturbance one response time
+    later, and a 6 s gust moved 0.13 m/s in that time (a "stop" then drifted over 0.2 km/h).
+    Bounded by `max_m_s`; restarts from zero after a gap in commands."""
+
+    response_tau_s: float = 0.35
+    filter_tau_s: float = 0.2
+    max_m_s: float = 1.0
+    gap_s: float = 0.5
+    model_ne_m_s: tuple[float, float] = (0.0, 0.0)
+    estimate_ne_m_s: tuple[float, float] = (0.0, 0.0)
+    rate_ne_m_s2: tuple[float, float] = (0.0, 0.0)
+    last_t_s: float = -math.inf
+
+    def update(
+        self, t_s: float, ground_ne_m_s: tuple[float, float], sent_ne_m_s: tuple[float, float]
+    ) -> tuple[float, float]:
+        """Feed the estimated ground velocity now and the command sent last; the disturbance
+        to compensate."""
+        dt = t_s - self.last_t_s
+        gn, ge = ground_ne_m_s
+        if not (math.isfinite(gn) and math.isfinite(ge)) or dt <= 0:
+            return self._led()
+        self.last_t_s = t_s
+        if not dt <= self.gap_s:
+            self.model_ne_m_s = (gn, ge)
+            self.estimate_ne_m_s = self.rate_ne_m_s2 = (0.0, 0.0)
+            return self._led()
+        a = min(1.0, dt / self.response_tau_s)
+        mn, me = self.model_ne_m_s
+        mn, me = mn + (sent_ne_m_s[0] - mn) * a, me + (sent_ne_m_s[1] - me) * a
+        self.model_ne_m_s = (mn, me)
+        b = min(1.0, dt / self.filter_tau_s)
+        dn0, de0 = self.estimate_ne_m_s
+        dn, de = dn0 + (gn - mn - dn0) * b, de0 + (ge - me - de0) * b
+        self.estimate_ne_m_s = (dn, de)
+        rn, re = self.rate_ne_m_s2
+        self.rate_ne_m_s2 = (rn + ((dn - dn0) / dt - rn) * b, re + ((de - de0) / dt - re) * b)
+        return self._led()
+
+    def _led(self) -> tuple[float, float]:
+        lead = self.response_tau_s + self.filter_tau_s
+        dn = self.estimate_ne_m_s[0] + lead * self.rate_ne_m_s2[0]
+        de = self.estimate_ne_m_s[1] + lead * self.rate_ne_m_s2[1]
+        norm = math.hypot(dn, de)
+        if norm > self.max_m_s:
+            dn, de = dn * self.max_m_s / norm, de * self.max_m_s / norm
+        return dn, de
 
 
 def clearance_guard(

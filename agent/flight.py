@@ -29,7 +29,7 @@ from .mission.machine import MissionState, phase_name
 from .modes import NORMAL
 from .pilot import Pilot, PilotConfig
 from .planning.problem import PlanningError
-from .planning.route import HiddenSigns, Route, RouteSettings, plan_route
+from .planning.route import HiddenSigns, Route, RouteSettings, pause_s, plan_route
 from .record_sink import RecordSink
 from .rules import RuleSet
 from .signals import SIGNAL_NAMES as SIGNALS
@@ -105,7 +105,9 @@ class Flight:
             clock,
             self.shield,
             PilotConfig(
-                rate_hz=cfg.rates.control_hz, health_timeout_s=cfg.vehicle.health_timeout_s
+                rate_hz=cfg.rates.control_hz,
+                health_timeout_s=cfg.vehicle.health_timeout_s,
+                response_tau_s=cfg.vehicle.velocity_response_tau_s,
             ),
         )
         self.guard = ClearanceGuard(self.world.cmap, rules.modes[NORMAL].clearance_m)
@@ -116,6 +118,8 @@ class Flight:
         self.pilot.on_px4_took = lambda mode, why: post(M.PX4TookControl(mode, why))
         self.pilot.on_landed = lambda detail: post(M.Landed(detail))
         self.deriver = SignalDeriver(self.world.view)
+        self.signals: dict[str, float] = {}  # the belief's STL signals at the last monitor step
+        self.stop_served_t = -math.inf  # when the vehicle last stopped at a sign (served it)
         self.true_deriver = SignalDeriver(truth) if truth is not None else None
         self.mode_name = NORMAL  # whose rules are monitored (the new mode's once they can be met)
         self._deferred: str | None = None
@@ -255,12 +259,21 @@ class Flight:
         lead = self.p.replan_lead_s
         return (vn, ve), (n + vn * lead, e + ve * lead)
 
+    def pause_left_s(self, mode_name: str) -> float:
+        """What is left of the stop-sign pause the vehicle is in (0 when none)."""
+        pause = pause_s(self.rules.modes[mode_name])
+        if pause <= 0:
+            return 0.0
+        since = self.clock.now() - self.stop_served_t
+        return max(0.0, pause + RouteSettings.pause_margin_s - since)
+
     def _route_job(
         self, start: tuple[float, float], goal: tuple[float, float], vel: Any, mode_name: str
     ) -> Callable[[], Route]:
         mode = self.rules.modes[mode_name]
         cm, view = self.world.cmap, self.world.view  # immutable snapshots of this moment
         served = list(self.deriver.served)
+        pause_left = self.pause_left_s(mode_name)
         settings = RouteSettings(
             speed_m_s=ShieldLimits.for_vehicle(
                 mode.speed_limit_kph, self.p.speed_error_fraction
@@ -269,6 +282,7 @@ class Flight:
             down_m=-self.p.takeoff_altitude_m,
             dt_s=self.p.monitor_dt_s,
             initial_vel_ne_m_s=vel,
+            initial_pause_s=pause_left,
         )
         origin = (cm.spec.origin_n_m, cm.spec.origin_e_m)
         screen = self.p.screen
@@ -378,6 +392,9 @@ class Flight:
         vn, ve, vd = est.vel_ned_m_s
         self.guard.cmap = self.world.cmap
         sig = self.deriver.step(n, e, vn, ve)
+        self.signals = sig
+        if sig.get("at_stop", 0.0) > 0.5:  # a sign served now: its pause starts
+            self.stop_served_t = self.clock.now()
         self.maybe_start_mode(sig["dist_o_m"], sig["speed_kph"])
         verdicts: dict[str, Any] = {}
         if self.monitors is not None:

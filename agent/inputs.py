@@ -37,6 +37,7 @@ class Inputs:
         self.a = agent
         self._battery: deque[tuple[float, float]] = deque(maxlen=300)
         self._energy_posted = False
+        self._energy_waiting: str | None = None
         self.battery_pct = math.nan
         self.yaw_rad = 0.0
 
@@ -183,9 +184,16 @@ class Inputs:
         dist = math.dist(est.pos_ned_m[:2], self.a.state.goal_ne_m)
         descent_s = self.a.cfg.vehicle.takeoff_altitude_m / LAND_SPEED_M_S  # PX4 LAND at the goal
         need = energy.seconds_to_goal(left, dist, speed) + descent_s
-        if need > have:
+        pause_left = self.a.flight.pause_left_s(self.a.state.mode)
+        problem = energy.landing_spot_problem(self.a.flight.signals, pause_left)
+        if energy.land_now(need, have, problem, descent_s):
             self._energy_posted = True
             self.a.post(M.EnergyShort(need, have))
+        elif need > have and problem != self._energy_waiting:
+            self.a.flight.publish(
+                "energy_wait", reason=problem, need_s=round(need, 1), have_s=round(have, 1)
+            )
+            self._energy_waiting = problem
 
     async def attitude(self) -> None:
         async for a in self.a.vehicle.attitudes():

@@ -26,7 +26,14 @@ from typing import Any
 import numpy as np
 
 from .clock import Clock
-from .control import Shield, StaleGuard, TrackerGains, hold_position, track
+from .control import (
+    DisturbanceObserver,
+    Shield,
+    StaleGuard,
+    TrackerGains,
+    hold_position,
+    track,
+)
 from .estimation import Estimate, StateEstimator
 from .link import StatusSample, StatusText, Vehicle, VehicleError, VelocitySetpoint
 from .logs import get_logger
@@ -61,6 +68,8 @@ class PilotConfig:
     settle_timeout_s: float = 10.0
     watchdog_s: float = 0.5
     health_timeout_s: float = 60.0
+    # the vehicle's velocity response (`DisturbanceObserver`); 0 turns compensation off
+    response_tau_s: float = 0.35
 
 
 @dataclass(frozen=True)
@@ -85,6 +94,11 @@ class Pilot:
         self.clock = clock
         self.shield = shield
         self.cfg = config or PilotConfig()
+        self.disturbance: DisturbanceObserver | None = (
+            DisturbanceObserver(response_tau_s=self.cfg.response_tau_s)
+            if self.cfg.response_tau_s > 0
+            else None
+        )
         self.estimator = StateEstimator()
         self.status: StatusSample | None = None
         self.texts: deque[StatusText] = deque(maxlen=20)
@@ -283,11 +297,19 @@ class Pilot:
         self._done.set()
 
     async def _send(self, sp: VelocitySetpoint, est: Estimate) -> None:
-        """Clearance guard, shield, send, feed the watchdog, record the interval."""
+        """Clearance guard, shield (with the estimated disturbance), send, feed the watchdog,
+        record the interval."""
         self.shield.govern(est.speed_m_s, 1.0 / self.cfg.rate_hz)
         if self.setpoint_guard is not None:
             sp = self.setpoint_guard(est, sp)
-        sp, notes = self.shield.apply(sp, 1.0 / self.cfg.rate_hz)
+        dist = (0.0, 0.0)
+        if self.disturbance is not None:
+            last = self.shield.last
+            ground = (est.vel_ned_m_s[0], est.vel_ned_m_s[1])
+            dist = self.disturbance.update(
+                self.clock.now(), ground, (last.north_m_s, last.east_m_s)
+            )
+        sp, notes = self.shield.apply(sp, 1.0 / self.cfg.rate_hz, dist)
         for n in notes:
             log.debug("shield", change=n)
         await self.vehicle.set_velocity(sp)

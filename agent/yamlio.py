@@ -129,3 +129,8 @@ def _describe(err: Any) -> str:
         return "required key is missing"
     shown = repr(got) if not isinstance(got, (dict, list)) else type(got).__name__
     return f"{err['msg']}; got {shown}"
+
+
+def write_yaml(path: str | Path, data: Any) -> None:
+    """Write plain data (dicts, lists, numbers, strings) as block YAML, keys in order."""
+    Path(path).write_text(yaml.safe_dump(data, sort_keys=False))

@@ -145,7 +145,9 @@ class SimPX4:
                 return [0.0, 0.0, 0.0]
             return [0.0, 0.0, max(-1.5, (target - s.pos_ned_m[2]) * 1.5)]
         if self.mode is Px4Mode.LAND and self.armed:
-            return [0.0, 0.0, 0.7]
+            # PX4's land mode descends over the point where it began, holding it horizontally
+            err = [self.hold_point[i] - s.pos_ned_m[i] for i in range(2)]
+            return [max(-2.0, min(2.0, 1.2 * e)) for e in err] + [0.7]
         # HOLD and everything else: hold position
         err = [self.hold_point[i] - s.pos_ned_m[i] for i in range(3)]
         return [max(-2.0, min(2.0, 1.2 * e)) for e in err]
@@ -203,7 +205,7 @@ class SimPX4:
             self._set_mode(Px4Mode.LAND, "Emergency battery level: landing")
 
     def _set_mode(self, mode: Px4Mode, reason: str) -> None:
-        if mode is Px4Mode.HOLD:
+        if mode is Px4Mode.HOLD or (mode is Px4Mode.LAND and self.mode is not Px4Mode.LAND):
             self.hold_point = list(self.state.pos_ned_m)
             if self.on_ground:
                 self.hold_point[2] = 0.0

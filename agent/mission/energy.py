@@ -39,3 +39,28 @@ def seconds_to_goal(route_left_s: float | None, dist_m: float, speed_m_s: float)
     if route_left_s is not None:
         return max(0.0, route_left_s)
     return dist_m / speed_m_s if speed_m_s > 0 else math.inf
+
+
+def landing_spot_problem(signals: dict[str, float], pause_left_s: float = 0.0) -> str | None:
+    """Why landing right here would break a hard rule, from the belief's signals (None when
+    it would not): on the sidewalk the vehicle must leave within its exit time; at a stop
+    sign it must stop and wait, and a vehicle descending in PX4's LAND drifts with the wind
+    instead, also in the pause after arriving (seeds 173 and 175 of the paper campaign
+    broke R3 and R4.1/R4.2 that way).
+    The route being flown was screened against those rules, so the mission flies on until
+    this clears, then lands."""
+    if signals.get("sidewalk", 0.0) > 0.5:
+        return "on the sidewalk"
+    if signals.get("stop_obs", 0.0) > 0.5 or signals.get("at_stop", 0.0) > 0.5:
+        return "at a stop sign"
+    if pause_left_s > 0:
+        return "in the pause at a stop sign"
+    return None
+
+
+def land_now(need_s: float, have_s: float, spot_problem: str | None, descent_s: float) -> bool:
+    """Land when the goal is out of reach on the battery and the spot is fit, or at once when
+    there is no time to fly on (only the descent is left before the reserve)."""
+    if need_s <= have_s:
+        return False
+    return spot_problem is None or have_s <= descent_s

@@ -36,6 +36,9 @@ class RouteSettings:
     pause_margin_s: float = 0.5
     escape_max_m: float = 3.0
     initial_vel_ne_m_s: tuple[float, float] = (0.0, 0.0)  # the vehicle's velocity at the start
+    # the rest of a stop-sign pause the vehicle is in (it stopped at a sign, which served it,
+    # and a replan came before the pause was over): the route starts by finishing it
+    initial_pause_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -135,13 +138,20 @@ def plan_route(
     pause = pause_s(mode)
     stop_pause = pause + settings.pause_margin_s if pause > 0 else 0.0
 
+    def with_stops(path: np.ndarray) -> tuple[np.ndarray, tuple[tuple[int, float], ...]]:
+        p, stops = (
+            stops_at_signs(path, list(view.stop_signs), stop_pause)
+            if stop_pause > 0
+            else (path, ())
+        )
+        if settings.initial_pause_s > 0:
+            first = max([settings.initial_pause_s] + [d for k, d in stops if k == 0])
+            stops = ((0, first), *((k, d) for k, d in stops if k != 0))
+        return p, stops
+
     def make(path: np.ndarray) -> Trajectory:
         full_path = np.concatenate([np.array(head, float).reshape(-1, 2), path])
-        p, stops = (
-            stops_at_signs(full_path, list(view.stop_signs), stop_pause)
-            if stop_pause > 0
-            else (full_path, ())
-        )
+        p, stops = with_stops(full_path)
         v0 = 0.0
         if len(p) > 1:
             d = p[1] - p[0]
@@ -164,8 +174,5 @@ def plan_route(
     screener = Screener(mode.specs if screen else (), signals, make, settings.dt_s)
     result = screener.screen(problem, planner or GridPlanner(16))
     best = np.concatenate([np.array(head, float).reshape(-1, 2), result.best.path])
-    if stop_pause > 0:
-        path, stops = stops_at_signs(best, list(view.stop_signs), stop_pause)
-    else:
-        path, stops = best, ()
+    path, stops = with_stops(best)
     return Route(result.best.trajectory, path, stops, result, bool(head))

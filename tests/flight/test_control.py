@@ -141,3 +141,49 @@ def test_measured_speed_error_lowers_the_cap_so_the_true_speed_stays_under() -> 
     assert plain.max_horizontal_m_s == ShieldLimits(5.0).max_horizontal_m_s
     px4 = ShieldLimits.for_vehicle(5.0, 0.3)  # PX4 flies up to 30 % faster than it says
     assert px4.max_horizontal_m_s * 1.3 == pytest.approx(plain.max_horizontal_m_s)
+
+
+def _fly_in_wind(wanted_ne: tuple[float, float], compensate: bool, seconds: float = 12.0):
+    """Our simulated PX4 vehicle (sitl.dynamics, not agent code) in a steady wind with a gust,
+    commanded through the shield at 20 Hz; the true ground speeds over the last 4 s."""
+    from agent.control import DisturbanceObserver
+    from sitl.dynamics import DynamicsParams, State, step
+
+    p = DynamicsParams(wind_north_m_s=2.0, wind_east_m_s=1.0, gust_m_s=0.2)
+    s = State()
+    sh = Shield(ShieldLimits(3.0))
+    obs = DisturbanceObserver()
+    dt, t, speeds = 0.05, 0.0, []
+    while t < seconds:
+        ground = s.ground_vel_ned_m_s
+        dist = (0.0, 0.0)
+        if compensate:
+            dist = obs.update(t, (ground[0], ground[1]), (sh.last.north_m_s, sh.last.east_m_s))
+        out, _ = sh.apply(VelocitySetpoint(*wanted_ne, 0.0, 0.0), dt, dist)
+        for _ in range(5):  # the vehicle at 100 Hz
+            step(s, p, [out.north_m_s, out.east_m_s, 0.0], t, dt / 5, False, False)
+            t += dt / 5
+        if t > seconds - 4.0:
+            g = s.ground_vel_ned_m_s
+            speeds.append(math.hypot(g[0], g[1]))
+    return np.array(speeds), sh.limits.max_horizontal_m_s
+
+
+def test_disturbance_compensation_keeps_the_true_speed_under_the_cap_in_a_tailwind() -> None:
+    """Issue 13, seeds 92/127/158: with 2.3 km/h commanded under the 3 km/h low-battery limit
+    a tailwind the velocity loop leaves carried the vehicle to 3.09 km/h on the truth."""
+    cap = ShieldLimits(3.0).max_horizontal_m_s
+    fast, _ = _fly_in_wind((cap * 0.8, cap * 0.6), compensate=False)
+    assert fast.max() > 3.0 / 3.6  # without it the limit itself is broken
+    speeds, cap = _fly_in_wind((cap * 0.8, cap * 0.6), compensate=True)
+    assert speeds.max() < 3.0 / 3.6
+    assert abs(np.median(speeds) - cap) < 0.05  # and it flies at the wanted ground speed
+
+
+def test_disturbance_compensation_lets_a_stop_be_a_stop() -> None:
+    """Issue 13, seeds 45/175: a zero-velocity stop drifted with the wind at 0.5-0.8 km/h and
+    never read `stopped` (< 0.2 km/h) on the truth."""
+    drift, _ = _fly_in_wind((0.0, 0.0), compensate=False)
+    assert drift.min() > 0.2 / 3.6
+    speeds, _ = _fly_in_wind((0.0, 0.0), compensate=True)
+    assert speeds.max() < 0.2 / 3.6

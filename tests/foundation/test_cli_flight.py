@@ -49,3 +49,84 @@ def test_report_refuses_a_folder_that_is_no_record(tmp_path: Path) -> None:
 def test_eval_refuses_bad_seeds(tmp_path: Path) -> None:
     res = runner.invoke(app, ["eval", "--seeds", "9-1", "--out", str(tmp_path)])
     assert res.exit_code == 2 and "--seeds" in res.output
+
+
+def test_sim_refuses_a_non_empty_folder_that_is_not_a_record(tmp_path: Path) -> None:
+    (tmp_path / "notes.txt").write_text("mine")
+    res = runner.invoke(app, ["sim", "--scenario", "short", "--out", str(tmp_path)])
+    assert res.exit_code == 2 and "not empty" in res.output and "--force" in res.output
+    assert (tmp_path / "notes.txt").read_text() == "mine"  # untouched
+    assert "Traceback" not in res.output
+
+
+def test_prepare_record_dir_clears_a_record_and_keeps_other_files(tmp_path: Path) -> None:
+    from agent.evaluation.outdir import OutDirError, prepare_record_dir
+
+    rec = tmp_path / "rec"
+    (rec / "costmaps").mkdir(parents=True)
+    (rec / "costmaps" / "000_end.npz").write_bytes(b"old")
+    (rec / "record.json").write_text("{}")
+    (rec / "trajectory.png").write_bytes(b"old")
+    prepare_record_dir(rec)
+    assert list(rec.iterdir()) == []  # an older flight's files cannot mix with the new one
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "keep.txt").write_text("x")
+    (other / "report.md").write_text("old")
+    try:
+        prepare_record_dir(other)
+        raise AssertionError("a foreign folder was accepted")
+    except OutDirError as e:
+        assert str(other) in str(e)
+    prepare_record_dir(other, force=True)
+    assert sorted(p.name for p in other.iterdir()) == ["keep.txt"]
+    (tmp_path / "file").write_text("x")
+    try:
+        prepare_record_dir(tmp_path / "file")
+        raise AssertionError("a file was accepted as a folder")
+    except OutDirError:
+        pass
+
+
+def _events_without_timings(rec: Path) -> list[dict[str, object]]:
+    import json
+
+    out = []
+    for line in (rec / "events.jsonl").read_text().splitlines():
+        e = json.loads(line)
+        e.pop("plan_ms", None)  # measured compute time: the one thing that varies
+        out.append(e)
+    return out
+
+
+def test_sim_is_reproducible_and_its_seed_is_the_eval_trial(tmp_path: Path) -> None:
+    """Issue 17: the same seed gave different numbers (compute time was charged as
+    simulated time by default), and `sim --seed 3` was not eval's trial 3."""
+    from agent.evaluation.campaign import Trial, run_trial
+
+    runs = []
+    for k in (1, 2):
+        out = tmp_path / f"sim{k}"
+        res = runner.invoke(app, ["sim", "--scenario", "short", "--seed", "3", "--out", str(out)])
+        assert res.exit_code == 0, res.output
+        runs.append(out)
+    a, b = (r / "samples.f64" for r in runs)
+    assert a.read_bytes() == b.read_bytes()
+    assert _events_without_timings(runs[0]) == _events_without_timings(runs[1])
+    trial = Trial("short", "config/agent.yaml", "agent", 3, str(tmp_path / "eval"))
+    run_trial(trial)
+    assert (trial.dir / "samples.f64").read_bytes() == a.read_bytes()
+    assert (runs[0] / "scenario.yaml").is_file()  # the scenario as flown
+
+
+def test_eval_replay_reruns_one_trial_exactly(tmp_path: Path) -> None:
+    camp = tmp_path / "camp"
+    res = runner.invoke(app, ["eval", "--scenario", "short", "--seeds", "2", "--out", str(camp)])
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(app, ["eval", "--scenario", "short", "--out", str(camp), "--replay", "2"])
+    assert res.exit_code == 0, res.output
+    assert "identical to the stored trial" in res.output
+    stored = camp / "trials" / "agent" / "seed-2" / "samples.f64"
+    stored.write_bytes(stored.read_bytes()[:-8])  # the stored trial is not this flight
+    res = runner.invoke(app, ["eval", "--scenario", "short", "--out", str(camp), "--replay", "2"])
+    assert res.exit_code == 1 and "DIFFERS" in res.output

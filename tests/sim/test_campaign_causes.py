@@ -1,0 +1,91 @@
+"""Root causes of the hard violations the 200-seed paper campaign found on the truth (issue
+13), each flown as the campaign flies that trial (`run_trial`: the randomised scenario, no
+compute charged, so the flight is the campaign's) and judged on the simulator's truth; each
+also flown with its fix removed, to show the check then finds the violation.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from agent.evaluation import load_record
+from agent.evaluation.campaign import Trial, run_trial
+from agent.mission import energy
+from agent.pilot import Pilot
+
+
+def _trial(tmp_path: Path, seed: int) -> tuple[dict[str, Any], Any]:
+    t = Trial("paper", "config/agent.yaml", "agent", seed, str(tmp_path))
+    summ = run_trial(t)
+    return summ, load_record(t.dir)
+
+
+def _violations(summ: dict[str, Any], rule: str, mode: str) -> int:
+    return int(summ["rules"][rule][mode]["violations"])
+
+
+def _no_landing_spot_check(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(energy, "landing_spot_problem", lambda *a, **k: None)
+
+
+@pytest.mark.parametrize("fix", ["on", "removed"])
+def test_energy_landing_waits_until_off_the_sidewalk(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fix: str
+) -> None:
+    """Seed 173: the battery ran short while the vehicle crossed the sidewalk band; landing
+    there kept it on the sidewalk longer than R3's exit time."""
+    if fix == "removed":
+        _no_landing_spot_check(monkeypatch)
+    summ, rec = _trial(tmp_path, 173)
+    landed_short = [e for e in rec.events_of("phase") if "energy" in e.get("reason", "")]
+    assert landed_short, "the trial no longer runs short of energy: pick another seed"
+    if fix == "removed":
+        assert _violations(summ, "R3", "low_battery") > 0
+        return
+    waits = rec.events_of("energy_wait")
+    assert waits and waits[0]["reason"] == "on the sidewalk"
+    assert _violations(summ, "R3", "low_battery") == 0
+    assert summ["hard_violations"] == 0
+
+
+@pytest.mark.parametrize("fix", ["on", "pause removed"])
+def test_energy_landing_waits_for_the_stop_sign_pause(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fix: str
+) -> None:
+    """Seed 175: the battery ran short at the stop sign; landing at once (PX4's LAND drifts
+    in the gusts) broke R4.1/R4.2's stop and pause."""
+    if fix != "on":
+        orig = energy.landing_spot_problem
+        monkeypatch.setattr(energy, "landing_spot_problem", lambda sig, pause=0.0: orig(sig, 0.0))
+    summ, rec = _trial(tmp_path, 175)
+    waits = [e["reason"] for e in rec.events_of("energy_wait")]
+    if fix != "on":
+        assert _violations(summ, "R4.2", "low_battery") > 0
+        return
+    assert "in the pause at a stop sign" in waits, waits
+    assert summ["hard_violations"] == 0
+
+
+@pytest.mark.parametrize("fix", ["on", "removed"])
+def test_disturbance_compensation_keeps_low_battery_speed_on_the_truth(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fix: str
+) -> None:
+    """Seed 92: after a U-turn in a tailwind the true speed passed 3 km/h with 2.2 km/h
+    commanded (the wind the velocity loop leaves adds to the command)."""
+    if fix == "removed":
+        orig_init = Pilot.__init__
+
+        def no_observer(self: Pilot, *a: Any, **k: Any) -> None:
+            orig_init(self, *a, **k)
+            self.disturbance = None
+
+        monkeypatch.setattr(Pilot, "__init__", no_observer)
+    summ, _ = _trial(tmp_path, 92)
+    if fix == "removed":
+        assert _violations(summ, "R1", "low_battery") > 0
+        return
+    assert summ["hard_violations"] == 0, json.dumps(summ["rules"]["R1"])
