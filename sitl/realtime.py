@@ -76,7 +76,20 @@ def fly_realtime(
                 ),
             }
         )
-        meta = {"scenario": sc.name, "seed": seed, "simulated": True, "realtime": True}
+        from .world import Scene
+
+        scene = Scene(sc, seed=sc.seed if seed is None else seed)
+        meta = {
+            "scenario": sc.name,
+            "seed": seed,
+            "simulated": True,
+            "realtime": True,
+            "start_ne_m": sc.start_ne_m,
+            "truth": {  # the scene's objects, for the figures (no true track in real time)
+                "trees": [(t.north_m, t.east_m, t.radius_m) for t in scene.trees],
+                "stop_signs": [(s.ne_m[0], s.ne_m[1]) for s in sc.stop_signs],
+            },
+        }
         return asyncio.run(run_agent(run_cfg, rules, sc.goal_ne_m, record_dir, meta=meta))
     finally:
         proc.terminate()

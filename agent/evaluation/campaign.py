@@ -223,7 +223,9 @@ def aggregate_results(results: Iterable[dict[str, Any]]) -> dict[str, Any]:
     for r in results:
         by_label.setdefault(r["label"], []).append(r)
     out: dict[str, Any] = {}
-    for label, runs in sorted(by_label.items()):
+    for label, unordered in sorted(by_label.items()):
+        # trials finish in any order: values are listed by seed, with their seeds
+        runs = sorted(unordered, key=lambda r: (str(r.get("fault_set", "")), r.get("seed", 0)))
         rules: dict[str, dict[str, Any]] = {}
         for run in runs:
             for rid, modes in run["rules"].items():
@@ -234,9 +236,11 @@ def aggregate_results(results: Iterable[dict[str, Any]]) -> dict[str, Any]:
                     if rho is None:
                         continue
                     d = rules.setdefault(
-                        f"{rid}/{mode}", {"values": [], "kind": m["kind"], "triggered": 0}
+                        f"{rid}/{mode}",
+                        {"values": [], "seeds": [], "kind": m["kind"], "triggered": 0},
                     )
                     d["values"].append(float(rho))
+                    d["seeds"].append(run.get("seed"))
                     d["triggered"] += bool(m.get("triggered", True))
         table = {}
         for key, d in sorted(rules.items()):
@@ -254,7 +258,8 @@ def aggregate_results(results: Iterable[dict[str, Any]]) -> dict[str, Any]:
                 "mean_violation": float(-v[bad].mean()) if k else 0.0,
                 "violation_frequency": k / len(v),
                 "ci95": wilson(k, len(v)),
-                "values": v.tolist(),
+                "values": [round(x, 4) if math.isfinite(x) else x for x in v.tolist()],
+                "seeds": d["seeds"],
             }
         lat = [
             sw["latency_s"]

@@ -8,7 +8,12 @@ Per rule and mode segment (the stretch of the flight flown under one mode's rule
   mean_margin     mean of the series (the average robustness margin)
   mean_violation  mean of -series over the violating samples (0 when none)
   violations      number of maximal intervals where the series is negative
-  violation_s, violation_fraction, first_violation_s
+  violation_s, violation_fraction, first_violation_s (from the agent's start)
+Samples without an obstacle in range (`dist_o_m` at its "none seen" value, `MAX_DIST_O_M`)
+carry no clearance margin: they are left out of the series' statistics, and a segment with
+none left reports NaN ("n/a"), never the sentinel's 9999 m. A yes/no rule (its series takes
+at most two values, e.g. +-0.5 for the sidewalk and stop-sign rules) has no mean margin
+(NaN): its margin is the flag's, not a distance.
 Across runs (`aggregate`): the mean robustness, the mean violation magnitude over runs that
 violated, the worst case, and the frequency of violating runs with a Wilson 95 % interval.
 """
@@ -23,9 +28,12 @@ from typing import Any
 import numpy as np
 
 from ..rules import RuleSet
+from ..signals import MAX_DIST_O_M
 from ..stl import Always, Formula, robustness
 from ..stl.offline import as_trace, evaluate_all
-from ..stl.syntax import Implies
+from ..stl.syntax import Implies, signals_of
+
+NO_OBSTACLE_M = MAX_DIST_O_M * 0.5  # dist_o_m this large: no obstacle was in range
 
 
 @dataclass(frozen=True)
@@ -41,8 +49,8 @@ class RuleMetrics:
     violations: int
     violation_s: float
     violation_fraction: float
-    first_violation_s: float | None  # from the segment start
-    t0_s: float
+    first_violation_s: float | None  # from the agent's start, as every time in a summary
+    t0_s: float  # the segment's start, from the agent's start
     samples: int
     # an implication rule G(A -> B) whose A never held in the segment is vacuously true:
     # "not triggered", never a pass with a margin (rules without an antecedent: True)
@@ -136,19 +144,27 @@ def rule_metrics(
     body = isinstance(phi, Always) and phi.lo == 0 and math.isinf(phi.hi)
     full = body_series(phi, signals, dt)
     s = full[a:b]
-    rho0 = float(s.min()) if body else float(robustness(phi, signals, dt)[a])
-    finite = s[np.isfinite(s)]
+    if "dist_o_m" in signals_of(phi):
+        none_seen = np.asarray(signals["dist_o_m"], float)[a:b] >= NO_OBSTACLE_M
+        s = np.where(none_seen, np.nan, s)
+    known = s[~np.isnan(s)]
+    if body:
+        rho0 = float(known.min()) if len(known) else math.nan
+    else:
+        rho0 = float(robustness(phi, signals, dt)[a])
+    finite = known[np.isfinite(known)]
+    yes_no = len(np.unique(finite)) <= 2
     bad = s < 0
     runs = _runs(bad)
-    first = float(np.flatnonzero(bad)[0] * dt) if bad.any() else None
+    first = float(t0_s + np.flatnonzero(bad)[0] * dt) if bad.any() else None
     return RuleMetrics(
         rule_id,
         mode,
         kind,
         priority,
         rho0,
-        float(s.min()),
-        float(finite.mean()) if len(finite) else math.inf,
+        float(known.min()) if len(known) else math.nan,
+        float(finite.mean()) if len(finite) and not yes_no else math.nan,
         float(-s[bad].mean()) if bad.any() else 0.0,
         len(runs),
         float(bad.sum() * dt),
@@ -217,7 +233,7 @@ def flight_metrics(
         mode = rules.modes[m]
         for s in (*mode.specs, *mode.soft):
             rm = rule_metrics(
-                s.rule_id, m, s.kind, s.priority, s.formula, sig, dt, (a, b), float(t[a])
+                s.rule_id, m, s.kind, s.priority, s.formula, sig, dt, (a, b), float(t[a]) - t0_s
             )
             out.rules.append(rm)
             if s.kind in ("hard", "map"):

@@ -352,9 +352,13 @@ def _unsafe(
     """The route in flight is unsafe: hover while a new one is planned."""
     if isinstance(ev, RouteBlocked):
         why = ev.reason
-    else:
-        what = "violated" if isinstance(ev, RuleViolated) else "heading below margin"
-        why = f"rule {ev.rule_id} {what} ({ev.value:.2f})"
+    elif isinstance(ev, RuleViolated):
+        why = f"rule {ev.rule_id} violated (robustness {ev.value:.2f})"
+    else:  # not violated: its best still possible robustness is under the margin
+        why = (
+            f"rule {ev.rule_id} close to a violation (its robustness can be at most "
+            f"{ev.value:.2f}, under the assurance margin)"
+        )
     if s.phase != FLIGHT or s.route_id == 0:
         return s  # hovering or planning already: the next plan sees the same map
     out.append(Publish("route_unsafe", {"reason": why}))

@@ -152,3 +152,42 @@ def test_a_rule_whose_condition_never_held_is_not_triggered() -> None:
     assert not triggered(phi, met, dt, (30, n))  # per mode segment
     speed = parse("G[0,inf](speed_kph < 5)")  # no condition: always tested
     assert rule_metrics("R1", "normal", "hard", 1, speed, {"speed_kph": np.ones(n)}, dt).triggered
+
+
+def test_times_are_from_the_agent_start_and_no_sentinel_leaks() -> None:
+    """Issue 17: R5's first violation read 19.6 s (from the segment start) in the summary and
+    23.7 s in the events; R2 read 9999 when no obstacle was in range."""
+    from agent.signals import MAX_DIST_O_M
+
+    rules = load_rules("config/rules.yaml")
+    n = 60
+    names = ("speed_kph", "dist_o_m", "sidewalk", "grass", "stop_obs", "at_stop")
+    speed = np.full(n, 2.0)
+    speed[45:50] = 4.0  # over 3 km/h in low battery: from sample 45
+    true = {
+        "speed_kph": speed,
+        "dist_o_m": np.full(n, MAX_DIST_O_M),  # nothing in range the whole flight
+        "sidewalk": np.zeros(n),
+        "grass": np.ones(n),
+        "stop_obs": np.zeros(n),
+        "at_stop": np.zeros(n),
+    }
+    t0 = 100.0  # the agent's clock at its start; the record starts 2 s later
+    samples = {
+        "t_s": t0 + 2.0 + np.arange(n) * DT,
+        "mode": np.array(["normal"] * 30 + ["low_battery"] * 30),
+        "north_m": np.zeros(n),
+        "east_m": np.zeros(n),
+        "true_north_m": np.zeros(n),
+        "true_east_m": np.zeros(n),
+    }
+    for k in names:
+        samples[k] = samples[f"true_{k}"] = true[k]
+    m = flight_metrics(samples, [], DT, rules, names, t0_s=t0)
+    r1 = m.rule("R1", "low_battery")
+    assert r1.t0_s == pytest.approx(5.0)  # 2 s + 30 samples
+    assert r1.first_violation_s == pytest.approx(6.5)  # 2 s + 45 samples, not 1.5
+    r2 = m.rule("R2", "normal")
+    assert math.isnan(r2.robustness) and math.isnan(r2.mean_margin) and r2.violations == 0
+    r3 = m.rule("R3", "normal")  # a yes/no rule: +-0.5, no mean margin
+    assert r3.robustness == pytest.approx(0.5) and math.isnan(r3.mean_margin)
