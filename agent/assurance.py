@@ -26,9 +26,10 @@ from .logs import get_logger
 from .mapping.costmap import CostMap
 from .mission import RulePredicted, RuleViolated
 from .planning.route import HiddenSigns, Route, out_of_buffer
+from .planning.screening import judge
 from .rules import ModeRules
 from .signals import MapView, signals_along
-from .stl import OnlineMonitor, Verdict, robustness
+from .stl import OnlineMonitor, Verdict
 
 log = get_logger("assurance")
 
@@ -104,6 +105,7 @@ def rescreen(
     served: list[tuple[float, float]],
     signs_planned: tuple[tuple[float, float], ...],
     screen: bool,
+    history: Mapping[str, np.ndarray] | None = None,
 ) -> str | None:
     """Why the rest of `route` from `t_rel_s` is no longer safe on the belief (None: it is).
 
@@ -135,7 +137,7 @@ def rescreen(
         sig = out_of_buffer(sig, mode.clearance_m)
     dt = float(traj.t_s[1] - traj.t_s[0]) if len(traj.t_s) > 1 else 0.1
     for s in mode.specs:
-        rho = float(robustness(s.formula, sig, dt)[0])
+        rho, _ = judge(s.formula, sig, dt, history)
         if rho < 0:
             return f"the rest of the route would violate {s.rule_id} ({rho:.2f})"
     return None

@@ -25,6 +25,10 @@ class TrackerGains:
     kp_pos_per_s: float = 0.8
     kp_alt_per_s: float = 1.0
     max_correction_m_s: float = 0.6
+    # at a stop (the reference at rest) the vehicle stops where it is once this close: the
+    # proportional correction's creep (0.8 x error) stays above 0.2 km/h until the error is
+    # under 7 cm, and the stop-sign rule's "stopped within 5 s" was missed that way
+    stop_deadband_m: float = 0.3
 
 
 def track(
@@ -34,6 +38,9 @@ def track(
     ref_pos, ref_vel = traj.sample(t_rel_s)
     err = ref_pos - np.array(est.pos_ned_m[:2])
     corr = gains.kp_pos_per_s * err
+    at_rest = float(np.hypot(ref_vel[0], ref_vel[1])) < 1e-3
+    if at_rest and float(np.hypot(err[0], err[1])) < gains.stop_deadband_m:
+        corr = np.zeros(2)
     norm = float(np.linalg.norm(corr))
     if norm > gains.max_correction_m_s:
         corr *= gains.max_correction_m_s / norm

@@ -10,6 +10,7 @@ from __future__ import annotations
 import asyncio
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +35,8 @@ from .record_sink import RecordSink
 from .rules import RuleSet
 from .signals import SIGNAL_NAMES as SIGNALS
 from .signals import MapView, SignalDeriver
+from .stl import Always
+from .stl.syntax import horizon_samples
 from .world_model import WorldModel, plan_margin_m
 
 log = get_logger("flight")
@@ -69,6 +72,19 @@ class FlightParams:
             opt.offload,
             cfg.vehicle.speed_error_fraction,
         )
+
+
+def _history_len(rules: RuleSet, p: FlightParams) -> int:
+    """Samples of the longest body horizon of any mode's G[0,inf] hard rule, plus one."""
+    longest = 0.0
+    for mode in rules.modes.values():
+        for spec in mode.specs:
+            f = spec.formula
+            body = f.arg if isinstance(f, Always) and math.isinf(f.hi) else f
+            h = horizon_samples(body, p.monitor_dt_s)
+            if math.isfinite(h):
+                longest = max(longest, h)
+    return int(longest) + 1
 
 
 class Flight:
@@ -120,6 +136,9 @@ class Flight:
         self.deriver = SignalDeriver(self.world.view)
         self.signals: dict[str, float] = {}  # the belief's STL signals at the last monitor step
         self.stop_served_t = -math.inf  # when the vehicle last stopped at a sign (served it)
+        # the belief's signals over the last rule horizon: obligations in progress (4 s on
+        # the sidewalk already) are screened with each new route as their continuation
+        self.history: deque[dict[str, float]] = deque(maxlen=_history_len(rules, self.p))
         self.true_deriver = SignalDeriver(truth) if truth is not None else None
         self.mode_name = NORMAL  # whose rules are monitored (the new mode's once they can be met)
         self._deferred: str | None = None
@@ -259,6 +278,13 @@ class Flight:
         lead = self.p.replan_lead_s
         return (vn, ve), (n + vn * lead, e + ve * lead)
 
+    def history_arrays(self) -> dict[str, np.ndarray]:
+        """The recent belief signals as arrays (a snapshot: the planner runs off the loop)."""
+        rows = list(self.history)
+        if not rows:
+            return {}
+        return {k: np.array([r[k] for r in rows], float) for k in rows[0]}
+
     def pause_left_s(self, mode_name: str) -> float:
         """What is left of the stop-sign pause the vehicle is in (0 when none)."""
         pause = pause_s(self.rules.modes[mode_name])
@@ -273,6 +299,7 @@ class Flight:
         mode = self.rules.modes[mode_name]
         cm, view = self.world.cmap, self.world.view  # immutable snapshots of this moment
         served = list(self.deriver.served)
+        history = self.history_arrays()
         pause_left = self.pause_left_s(mode_name)
         settings = RouteSettings(
             speed_m_s=ShieldLimits.for_vehicle(
@@ -290,7 +317,7 @@ class Flight:
         def job() -> Route:
             return plan_route(
                 cm.cost, cm.spec.resolution_m, origin, view, mode, start, goal, settings,
-                served, screen=screen,
+                served, screen=screen, history=history,
             )  # fmt: skip
 
         return job
@@ -393,6 +420,7 @@ class Flight:
         self.guard.cmap = self.world.cmap
         sig = self.deriver.step(n, e, vn, ve)
         self.signals = sig
+        self.history.append(sig)
         if sig.get("at_stop", 0.0) > 0.5:  # a sign served now: its pause starts
             self.stop_served_t = self.clock.now()
         self.maybe_start_mode(sig["dist_o_m"], sig["speed_kph"])
@@ -445,9 +473,10 @@ class Flight:
         t_rel = self.clock.now() - self.pilot.traj_t0
         view, cmap, mode = self.world.view, self.world.cmap, self.world.mode
         served, planned, screen = list(self.deriver.served), self.signs_planned, self.p.screen
+        history = self.history_arrays()
 
         def job() -> str | None:
-            return rescreen(route, t_rel, view, cmap, mode, served, planned, screen)
+            return rescreen(route, t_rel, view, cmap, mode, served, planned, screen, history)
 
         return job
 

@@ -4,6 +4,13 @@ the signals the rules file declares (`speed_kph`, `dist_o_m`, the label probabil
 feeds it the state estimate, T&E feeds it the ground truth: the same code, so a rule means
 the same thing everywhere.
 
+Unseen cells: a label signal at a cell the camera has not seen reads as the last seen value
+along the same trace (a map view that knows what was seen has `seen(north, east)`). So a
+route that enters a sidewalk whose far edge is not seen yet is on the sidewalk until a seen
+cell says otherwise: it was a trap (`config/scenarios/infeasible.yaml`: routes screened as
+leaving the sidewalk in time through unseen cells, flown onto a ring 8 m wide, broke R3).
+A route from seen grass into unseen cells stays off the sidewalk, as before.
+
 Stop signs: `stop_obs` is 1 while a stop sign not yet served is within `approach_m` and not
 behind the vehicle; `at_stop` is 1 at the sample where the vehicle has stopped within
 `at_stop_m` of such a sign, which serves it (so rule 4.2 asks for the pause after arriving,
@@ -51,6 +58,8 @@ class SignalDeriver:
         self.view = view
         self.p = params or SignalParams()
         self.served: list[tuple[float, float]] = []
+        self._seen = getattr(view, "seen", None)
+        self._last: dict[str, float] = {}  # each label's value at the last seen cell
 
     def _is_served(self, sn: float, se: float) -> bool:
         r = 1.5 * self.p.at_stop_m
@@ -64,8 +73,14 @@ class SignalDeriver:
             "speed_kph": speed_kph,
             "dist_o_m": min(float(self.view.dist_o_m(north_m, east_m)), MAX_DIST_O_M),
         }
+        seen = self._seen is None or self._seen(north_m, east_m)
         for lab in self.p.labels:
-            out[lab] = float(self.view.label_probability(lab, north_m, east_m))
+            if seen or lab not in self._last:
+                out[lab] = float(self.view.label_probability(lab, north_m, east_m))
+                if seen:
+                    self._last[lab] = out[lab]
+            else:
+                out[lab] = self._last[lab]
         stop_obs = at_stop = 0.0
         for sn, se in self.view.stop_signs:
             if self._is_served(sn, se):

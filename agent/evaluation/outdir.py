@@ -1,7 +1,7 @@
 """Output folders for records: a record folder is replaced, anything else is left alone.
 
 `safenav sim --out DIR` writes a record into DIR. A folder that holds a record (its
-`record.json`) is cleared first, so no file of an older flight (a cost map, a figure) can be
+`record.json`, or only a record's files, as a flight cut short leaves) is cleared first, so no file of an older flight (a cost map, a figure) can be
 read as part of the new one; an empty or new folder is used as is; a non-empty folder that is
 not a record is refused (it may be anything: a home directory, a repository) unless `force`,
 and even then only the files a record consists of are removed.
@@ -36,7 +36,8 @@ def prepare_record_dir(out: Path, force: bool = False) -> Path:
     if out.exists() and not out.is_dir():
         raise OutDirError(f"--out {out}: exists and is not a folder")
     if out.is_dir() and any(out.iterdir()):
-        if not (out / "record.json").is_file() and not force:
+        ours = all(p.name in RECORD_FILES or p.name in RECORD_DIRS for p in out.iterdir())
+        if not ((out / "record.json").is_file() or ours) and not force:
             raise OutDirError(
                 f"--out {out}: the folder is not empty and holds no flight record "
                 "(record.json); choose an empty or new folder, or pass --force to write "

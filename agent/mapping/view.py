@@ -25,6 +25,12 @@ class BeliefView:
             return 0.0
         return float(self.grid.probs_at(north_m, east_m)[self.grid.index(label)])
 
+    def seen(self, north_m: float, east_m: float) -> bool:
+        """Whether the camera has seen the cell (its label probabilities are evidence)."""
+        i, j = self.grid.spec.cell_of(north_m, east_m)
+        inside = 0 <= i < self.grid.spec.rows and 0 <= j < self.grid.spec.cols
+        return bool(inside and self.grid.weight[i, j] > 0)
+
     @property
     def stop_signs(self) -> Sequence[tuple[float, float]]:
         return self._stops

@@ -12,7 +12,7 @@ escapes straight to the nearest free cell.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -112,8 +112,10 @@ def plan_route(
     served_signs: Sequence[tuple[float, float]] = (),
     planner: GridPlanner | None = None,
     screen: bool = True,
+    history: Mapping[str, np.ndarray] | None = None,
 ) -> Route:
-    """Plan, add the stops, screen; raises `PlanningError` subclasses (incl. ScreeningFailed)."""
+    """Plan, add the stops, screen; raises `PlanningError` subclasses (incl. ScreeningFailed).
+    `history`: the belief's signals over the last seconds flown (`screening.judge`)."""
     full = Problem(cost, resolution_m, origin_ne_m[0], origin_ne_m[1], start_ne_m, goal_ne_m)
     problem = crop(full, np.array([start_ne_m, goal_ne_m], float), settings.crop_margin_m)
     head: list[tuple[float, float]] = []
@@ -171,7 +173,7 @@ def plan_route(
         sig = signals_along(tr, view)
         return out_of_buffer(sig, mode.clearance_m) if head else sig
 
-    screener = Screener(mode.specs if screen else (), signals, make, settings.dt_s)
+    screener = Screener(mode.specs if screen else (), signals, make, settings.dt_s, history=history)
     result = screener.screen(problem, planner or GridPlanner(16))
     best = np.concatenate([np.array(head, float).reshape(-1, 2), result.best.path])
     path, stops = with_stops(best)

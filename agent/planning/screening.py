@@ -12,13 +12,14 @@ with a small margin), `violating`.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..rules import Spec
-from ..stl import Violation, robustness, violations
+from ..stl import Always, Formula, Violation, robustness, violations
+from ..stl.syntax import horizon_samples
 from .grid_planner import GridPlanner, shortcut
 from .problem import PlanningError, Problem, crop, path_cost
 from .trajectory import Trajectory
@@ -64,6 +65,43 @@ SignalFn = Callable[[Trajectory], dict[str, np.ndarray]]
 TrajectoryFn = Callable[[np.ndarray], Trajectory]
 
 
+def judge(
+    phi: Formula,
+    sig: Mapping[str, np.ndarray],
+    dt: float,
+    history: Mapping[str, np.ndarray] | None = None,
+) -> tuple[float, tuple[Violation, ...]]:
+    """Robustness of a route's signals for `phi`, and its violations (seconds from the
+    route's start).
+
+    `history`: the signals flown just before the route starts. For a rule `G[0,inf] psi`
+    the obligations still open now (psi at the last `horizon(psi)` samples flown, whose
+    windows reach into the route) are judged with the route as their continuation: after 4 s
+    on the sidewalk a route must leave it within 1 s under a 5 s exit rule, not 5 s (a route
+    screened from its own start alone let a vehicle stay 9 s on a sidewalk ring). Older
+    samples are not judged: what is over cannot be changed by a route."""
+    keep = 0
+    full = isinstance(phi, Always) and phi.lo == 0 and math.isinf(phi.hi)
+    if history and full and all(k in history for k in sig):
+        assert isinstance(phi, Always)
+        h = horizon_samples(phi.arg, dt)
+        lens = {len(history[k]) for k in sig}
+        if math.isfinite(h) and h > 0 and len(lens) == 1:
+            keep = int(min(h, lens.pop()))
+    if keep and history is not None:
+        past = {k: np.asarray(history[k], float)[-keep:] for k in sig}
+        sig = {k: np.concatenate([past[k], v]) for k, v in sig.items()}
+    rho = float(robustness(phi, sig, dt)[0])
+    if rho >= 0:
+        return rho, ()
+    shift = keep * dt
+    viol = tuple(
+        v._replace(t_start=max(0.0, v.t_start - shift), t_end=max(0.0, v.t_end - shift))
+        for v in violations(phi, sig, dt)
+    )
+    return rho, viol
+
+
 class Screener:
     def __init__(
         self,
@@ -76,8 +114,10 @@ class Screener:
         reweight_radius_m: float = 3.0,
         max_rounds: int = 4,
         tolerated_cost_ratio: float = 1.1,
+        history: Mapping[str, np.ndarray] | None = None,
     ) -> None:
         self.specs = [s for s in specs if s.kind in ("hard", "map")]
+        self.history = history
         self.signals = signals
         self.make_trajectory = make_trajectory
         self.dt_s = dt_s
@@ -92,8 +132,7 @@ class Screener:
         sig = self.signals(traj)
         results = []
         for s in self.specs:
-            rho = float(robustness(s.formula, sig, self.dt_s)[0])
-            viol = tuple(violations(s.formula, sig, self.dt_s)) if rho < 0 else ()
+            rho, viol = judge(s.formula, sig, self.dt_s, self.history)
             results.append(SpecResult(s.rule_id, rho, viol))
         return Candidate(path, traj, path_cost(problem, path), tuple(results), note=note)
 

@@ -1,7 +1,7 @@
 """Time parameterisation: a path becomes a trajectory the controller can track.
 
-Speeds stay under the cap, accelerations under the limit (forward/backward passes over arc
-length), the trajectory starts and ends at rest, and it comes to a full stop for the given
+Speeds stay under the cap and under a corner limit at each turn, accelerations under the
+limit (forward/backward passes over arc length), the trajectory starts and ends at rest, and it comes to a full stop for the given
 duration at each stop point (rule 4.2), decelerating into it (rule 4.1).
 """
 
@@ -83,7 +83,11 @@ def parameterise(
     s = np.linspace(0.0, length, n)
     for ss in stop_s:  # exact samples at the stop points
         s = np.union1d(s, [ss])
+    corners = corner_speeds(path, speed_m_s)
+    s = np.union1d(s, cum[1:-1])  # exact samples at the corners
     vmax = np.full(len(s), speed_m_s)
+    for k, vc in enumerate(corners, start=1):
+        vmax[int(np.argmin(np.abs(s - cum[k])))] = vc
     vmax[0] = min(max(0.0, initial_speed_m_s), speed_m_s)
     vmax[-1] = 0.0
     stop_idx = {int(np.argmin(np.abs(s - ss))): d for ss, d in stop_s.items()}
@@ -126,6 +130,20 @@ def parameterise(
     return Trajectory(t_grid, pos, vel, down_m, tuple(windows))
 
 
+def corner_speeds(path: np.ndarray, speed_m_s: float, floor: float = 0.1) -> np.ndarray:
+    """Speed allowed at each interior waypoint: `speed x (1 + cos(turn)) / 2` (full speed
+    straight on, half at a right angle, `floor x speed` at a reversal). A vehicle that
+    lags its reference overshoots a corner taken at full speed: a 90 degree jog to a stop
+    sign at 1 m/s overshot 0.6 m and the stop came 5.2 s after the sign was in range (the
+    rule allows 5)."""
+    if len(path) < 3:
+        return np.zeros(0)
+    d = np.diff(path, axis=0)
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    cos_turn = np.clip((d[:-1] * d[1:]).sum(axis=1), -1.0, 1.0)
+    return np.asarray(speed_m_s * np.maximum(floor, (1.0 + cos_turn) / 2.0))
+
+
 def _accel_limited(s: np.ndarray, vmax: np.ndarray, a: float) -> np.ndarray:
     """Largest speed profile under vmax with |dv²/ds| <= 2a (forward then backward pass)."""
     v = vmax.copy()
@@ -142,9 +160,14 @@ def stops_at_signs(
     signs_ne_m: list[tuple[float, float]],
     pause_s: float,
     approach_m: float = 3.0,
+    stop_within_m: float = 0.5,
 ) -> tuple[np.ndarray, tuple[tuple[int, float], ...]]:
-    """Insert, for each stop sign the path passes within `approach_m` of, a waypoint at the
-    path's closest point to it, with a full stop of `pause_s` there (rules 4.1 and 4.2)."""
+    """Insert, for each stop sign the path passes within `approach_m` of, a waypoint with a
+    full stop of `pause_s` (rules 4.1 and 4.2): the path's closest point to the sign, pulled
+    to `stop_within_m` of it when farther. Rule 4.2's pause starts when the vehicle is
+    stopped within 1 m of the sign; a stop planned 1.0 m from the mapped sign (mapped up to
+    0.3 m from the true one) counted as "at the stop" on the truth and not on the belief,
+    and the vehicle moved on to get closer during the true pause."""
     path = [np.asarray(p, float) for p in np.asarray(path_ne_m, float)]
     inserts: list[tuple[int, float, np.ndarray]] = []
     for s in signs_ne_m:
@@ -159,7 +182,11 @@ def stops_at_signs(
             if best is None or dist < best[0]:
                 best = (dist, k, t, q)
         if best is not None and best[0] <= approach_m:
-            inserts.append((best[1], best[2], best[3]))
+            dist, k, t, q = best
+            if dist > stop_within_m:  # a detour to the sign: a new waypoint mid-segment
+                q = sv + (q - sv) * (stop_within_m / dist)
+                t = min(max(t, 1e-6), 1 - 1e-6)
+            inserts.append((k, t, q))
     out: list[np.ndarray] = []
     stops: list[tuple[int, float]] = []
     for k, p in enumerate(path):

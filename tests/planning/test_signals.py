@@ -65,7 +65,22 @@ def test_stops_inserted_at_signs_satisfy_rules_4(stop_view):
     path, stops = stops_at_signs(
         np.array([[0.0, 0.0], [30.0, 0.0]]), stop_view.stop_signs, pause_s=3.5
     )
-    assert len(path) == 3 and np.allclose(path[1], [15.0, 0.0]) and stops == ((1, 3.5),)
+    # the sign is 1 m beside the line: the stop is pulled to 0.5 m of it (a small detour)
+    assert len(path) == 3 and np.allclose(path[1], [15.0, 0.5]) and stops == ((1, 3.5),)
+    near, _ = stops_at_signs(np.array([[0.0, 1.2], [30.0, 1.2]]), stop_view.stop_signs, 3.5)
+    assert np.allclose(near[1], [15.0, 1.2])  # within 0.5 m already: on the line
     traj = parameterise(path, 1.1, 0.5, -5.0, dt_s=0.1, stops=stops)
     sig = signals_along(traj, stop_view)
     assert rho("R4.1", sig) > 0 and rho("R4.2", sig) > 0
+
+
+def test_corners_are_taken_slower() -> None:
+    """A 90 degree corner at half the route speed, a reversal at a tenth, straight at full."""
+    from agent.planning.trajectory import corner_speeds
+
+    path = np.array([[0.0, 0.0], [5.0, 0.0], [10.0, 0.0], [10.0, 5.0], [5.0, 5.0], [10.0, 5.0]])
+    v = corner_speeds(path, 1.0)
+    assert np.allclose(v, [1.0, 0.5, 0.5, 0.1])
+    traj = parameterise(path[:4], 1.0, 0.5, -5.0, dt_s=0.05)
+    at_corner = np.argmin(np.linalg.norm(traj.pos_ne_m - [10.0, 0.0], axis=1))
+    assert traj.speed_m_s[at_corner] <= 0.5 + 0.02
