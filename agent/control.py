@@ -196,7 +196,7 @@ class DisturbanceObserver:
     Bounded by `max_m_s`; restarts from zero after a gap in commands."""
 
     response_tau_s: float = 0.35
-    filter_tau_s: float = 0.2
+    filter_tau_s: float = 0.1
     max_m_s: float = 1.0
     gap_s: float = 0.5
     model_ne_m_s: tuple[float, float] = (0.0, 0.0)

@@ -58,7 +58,6 @@ class SignalDeriver:
         self.view = view
         self.p = params or SignalParams()
         self.served: list[tuple[float, float]] = []
-        self._seen = getattr(view, "seen", None)
         self._last: dict[str, float] = {}  # each label's value at the last seen cell
 
     def _is_served(self, sn: float, se: float) -> bool:
@@ -73,7 +72,8 @@ class SignalDeriver:
             "speed_kph": speed_kph,
             "dist_o_m": min(float(self.view.dist_o_m(north_m, east_m)), MAX_DIST_O_M),
         }
-        seen = self._seen is None or self._seen(north_m, east_m)
+        seen_at = getattr(self.view, "seen", None)  # the view is replaced as the map grows
+        seen = seen_at is None or seen_at(north_m, east_m)
         for lab in self.p.labels:
             if seen or lab not in self._last:
                 out[lab] = float(self.view.label_probability(lab, north_m, east_m))

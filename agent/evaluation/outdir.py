@@ -1,7 +1,8 @@
 """Output folders for records: a record folder is replaced, anything else is left alone.
 
 `safenav sim --out DIR` writes a record into DIR. A folder that holds a record (its
-`record.json`, or only a record's files, as a flight cut short leaves) is cleared first, so no file of an older flight (a cost map, a figure) can be
+`record.json`, or only a record's files, as a flight cut short leaves) is cleared first, so
+no file of an older flight (a cost map, a figure) can be
 read as part of the new one; an empty or new folder is used as is; a non-empty folder that is
 not a record is refused (it may be anything: a home directory, a repository) unless `force`,
 and even then only the files a record consists of are removed.

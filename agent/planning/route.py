@@ -39,6 +39,9 @@ class RouteSettings:
     # the rest of a stop-sign pause the vehicle is in (it stopped at a sign, which served it,
     # and a replan came before the pause was over): the route starts by finishing it
     initial_pause_s: float = 0.0
+    # how long after a cell is seen the route may change (re-screening, replan lead): with
+    # the braking distance, how far ahead every route must run over seen cells
+    reaction_s: float = 0.6
 
 
 @dataclass(frozen=True)
@@ -66,6 +69,11 @@ class HiddenSigns:
 
     def label_probability(self, label: str, north_m: float, east_m: float) -> float:
         return self.view.label_probability(label, north_m, east_m)
+
+    def __getattr__(self, name: str) -> object:
+        """Everything else of the wrapped view (`seen`, where it has it): `signals` and the
+        screener ask for it with getattr, and a wrapper that hid it hid every unseen cell."""
+        return getattr(self.__dict__["view"], name)
 
     @property
     def stop_signs(self) -> Sequence[tuple[float, float]]:

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..rules import Spec
-from ..stl import Always, Formula, Violation, robustness, violations
+from ..stl import Always, Const, Formula, Violation, robustness, violations
 from ..stl.syntax import horizon_samples
 from .grid_planner import GridPlanner, shortcut
 from .problem import PlanningError, Problem, crop, path_cost
@@ -102,6 +102,29 @@ def judge(
     return rho, viol
 
 
+SEEN_RULE = "seen ahead"  # the pseudo-rule of `unseen_within` in screening results
+
+
+def unseen_within(
+    traj: Trajectory, seen: Callable[[float, float], bool], distance_m: float
+) -> float | None:
+    """The time of the first unseen sample within `distance_m` of the route's start along
+    it (None: all seen). The rules are screened on what the camera has seen, unseen cells
+    being taken as what was last seen; so the route must not reach an unseen cell before it
+    could stop: a vehicle flying at 1 m/s into a cell it saw 1 m ahead (the camera sees
+    about 2.9 m ahead from 5 m up) could not stop on the grass when that cell turned out to
+    be the start of a sidewalk ring too wide to leave in time (`infeasible.yaml`)."""
+    if distance_m <= 0 or len(traj.t_s) == 0:
+        return None
+    steps = np.linalg.norm(np.diff(traj.pos_ne_m, axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(steps)])
+    for k in np.flatnonzero(arc <= distance_m):
+        n, e = traj.pos_ne_m[k]
+        if not seen(float(n), float(e)):
+            return float(traj.t_s[k])
+    return None
+
+
 class Screener:
     def __init__(
         self,
@@ -115,9 +138,13 @@ class Screener:
         max_rounds: int = 4,
         tolerated_cost_ratio: float = 1.1,
         history: Mapping[str, np.ndarray] | None = None,
+        seen: Callable[[float, float], bool] | None = None,
+        sensing_m: float = 0.0,
     ) -> None:
         self.specs = [s for s in specs if s.kind in ("hard", "map")]
         self.history = history
+        self.seen = seen
+        self.sensing_m = sensing_m
         self.signals = signals
         self.make_trajectory = make_trajectory
         self.dt_s = dt_s
@@ -134,6 +161,12 @@ class Screener:
         for s in self.specs:
             rho, viol = judge(s.formula, sig, self.dt_s, self.history)
             results.append(SpecResult(s.rule_id, rho, viol))
+        if self.seen is not None and self.specs:
+            blind = unseen_within(traj, self.seen, self.sensing_m)
+            if blind is not None:
+                results.append(
+                    SpecResult(SEEN_RULE, -1.0, (Violation(0.0, blind, -1.0, Const(False)),))
+                )
         return Candidate(path, traj, path_cost(problem, path), tuple(results), note=note)
 
     def screen(self, problem: Problem, planner: GridPlanner | None = None) -> ScreeningResult:

@@ -1,8 +1,9 @@
 """Time parameterisation: a path becomes a trajectory the controller can track.
 
 Speeds stay under the cap and under a corner limit at each turn, accelerations under the
-limit (forward/backward passes over arc length), the trajectory starts and ends at rest, and it comes to a full stop for the given
-duration at each stop point (rule 4.2), decelerating into it (rule 4.1).
+limit (forward/backward passes over arc length), the trajectory starts and ends at rest,
+and it comes to a full stop for the given duration at each stop point (rule 4.2),
+decelerating into it (rule 4.1).
 """
 
 from __future__ import annotations

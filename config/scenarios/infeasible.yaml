@@ -11,10 +11,10 @@ world: {size_ne_m: [50, 50], origin_ne_m: [-25, -25], resolution_m: 0.1}
 terrain:
   base: grass
   patches:
-    - {label: sidewalk, kind: disc, centre_ne_m: [0, 0], radius_m: 13}
-    - {label: grass, kind: disc, centre_ne_m: [0, 0], radius_m: 5}
+    - {label: sidewalk, kind: disc, centre_ne_m: [0, 0], radius_m: 11}
+    - {label: grass, kind: disc, centre_ne_m: [0, 0], radius_m: 3}
 start_ne_m: [0, 0]
-goal_ne_m: [18, 0]
-altitude_m: 4
+goal_ne_m: [16, 0]
+altitude_m: 10
 wind: {north_m_s: 0.0, east_m_s: 0.0, gust_m_s: 0.0}
 battery: {start_percent: 95, drain_factor: 1}

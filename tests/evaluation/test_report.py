@@ -37,7 +37,6 @@ def test_each_mode_is_drawn_over_its_own_map_with_its_buffer(
     of a tree, legal under the 1 m rule in force then."""
     import matplotlib.pyplot as plt
 
-
     figs = []
     monkeypatch.setattr(plt.Figure, "savefig", lambda self, *a, **k: figs.append(self))
     rec = load_record(flown)
