@@ -26,9 +26,9 @@ from .logs import get_logger
 from .mapping.costmap import CostMap
 from .mission import RulePredicted, RuleViolated
 from .planning.route import HiddenSigns, Route, out_of_buffer
-from .planning.screening import judge
+from .planning.screening import commit_problems, judge
 from .rules import ModeRules
-from .signals import MapView, signals_along
+from .signals import OPTIMISTIC, MapView, signals_along
 from .stl import OnlineMonitor, Verdict
 
 log = get_logger("assurance")
@@ -106,6 +106,7 @@ def rescreen(
     signs_planned: tuple[tuple[float, float], ...],
     screen: bool,
     history: Mapping[str, np.ndarray] | None = None,
+    commit_m: float = 0.0,
 ) -> str | None:
     """Why the rest of `route` from `t_rel_s` is no longer safe on the belief (None: it is).
 
@@ -132,7 +133,7 @@ def rescreen(
         vel_ne_m_s=traj.vel_ne_m_s[k:],
         stops=(),
     )
-    sig = signals_along(rest, hidden)
+    sig = signals_along(rest, hidden, OPTIMISTIC)
     if route.escape:
         sig = out_of_buffer(sig, mode.clearance_m)
     dt = float(traj.t_s[1] - traj.t_s[0]) if len(traj.t_s) > 1 else 0.1
@@ -140,6 +141,14 @@ def rescreen(
         rho, _ = judge(s.formula, sig, dt, history)
         if rho < 0:
             return f"the rest of the route would violate {s.rule_id} ({rho:.2f})"
+
+    def pessimistic(tr: Any) -> dict[str, np.ndarray]:
+        p = signals_along(tr, hidden)
+        return out_of_buffer(p, mode.clearance_m) if route.escape else p
+
+    specs = [s for s in mode.specs if s.kind in ("hard", "map")]
+    for problem in commit_problems(specs, rest, None, pessimistic, commit_m, dt, history):
+        return f"the route is about to commit to {problem.rule_id} ({problem.robustness:.2f})"
     return None
 
 

@@ -30,7 +30,14 @@ from .mission.machine import MissionState, phase_name
 from .modes import NORMAL
 from .pilot import Pilot, PilotConfig
 from .planning.problem import PlanningError
-from .planning.route import HiddenSigns, Route, RouteSettings, pause_s, plan_route
+from .planning.route import (
+    HiddenSigns,
+    Route,
+    RouteSettings,
+    commit_distance_m,
+    pause_s,
+    plan_route,
+)
 from .record_sink import RecordSink
 from .rules import RuleSet
 from .signals import SIGNAL_NAMES as SIGNALS
@@ -285,6 +292,19 @@ class Flight:
             return {}
         return {k: np.array([r[k] for r in rows], float) for k in rows[0]}
 
+    def _route_settings(self, mode_name: str, vel: Any, pause_left_s: float) -> RouteSettings:
+        mode = self.rules.modes[mode_name]
+        return RouteSettings(
+            speed_m_s=ShieldLimits.for_vehicle(
+                mode.speed_limit_kph, self.p.speed_error_fraction
+            ).max_horizontal_m_s
+            * ROUTE_SPEED_OF_CAP,
+            down_m=-self.p.takeoff_altitude_m,
+            dt_s=self.p.monitor_dt_s,
+            initial_vel_ne_m_s=tuple(vel),
+            initial_pause_s=pause_left_s,
+        )
+
     def pause_left_s(self, mode_name: str) -> float:
         """What is left of the stop-sign pause the vehicle is in (0 when none)."""
         pause = pause_s(self.rules.modes[mode_name])
@@ -300,17 +320,7 @@ class Flight:
         cm, view = self.world.cmap, self.world.view  # immutable snapshots of this moment
         served = list(self.deriver.served)
         history = self.history_arrays()
-        pause_left = self.pause_left_s(mode_name)
-        settings = RouteSettings(
-            speed_m_s=ShieldLimits.for_vehicle(
-                mode.speed_limit_kph, self.p.speed_error_fraction
-            ).max_horizontal_m_s
-            * ROUTE_SPEED_OF_CAP,
-            down_m=-self.p.takeoff_altitude_m,
-            dt_s=self.p.monitor_dt_s,
-            initial_vel_ne_m_s=vel,
-            initial_pause_s=pause_left,
-        )
+        settings = self._route_settings(mode_name, vel, self.pause_left_s(mode_name))
         origin = (cm.spec.origin_n_m, cm.spec.origin_e_m)
         screen = self.p.screen
 
@@ -474,9 +484,12 @@ class Flight:
         view, cmap, mode = self.world.view, self.world.cmap, self.world.mode
         served, planned, screen = list(self.deriver.served), self.signs_planned, self.p.screen
         history = self.history_arrays()
+        commit = commit_distance_m(self._route_settings(mode.name, (0.0, 0.0), 0.0))
 
         def job() -> str | None:
-            return rescreen(route, t_rel, view, cmap, mode, served, planned, screen, history)
+            return rescreen(
+                route, t_rel, view, cmap, mode, served, planned, screen, history, commit
+            )
 
         return job
 

@@ -4,12 +4,12 @@ the signals the rules file declares (`speed_kph`, `dist_o_m`, the label probabil
 feeds it the state estimate, T&E feeds it the ground truth: the same code, so a rule means
 the same thing everywhere.
 
-Unseen cells: a label signal at a cell the camera has not seen reads as the last seen value
-along the same trace (a map view that knows what was seen has `seen(north, east)`). So a
-route that enters a sidewalk whose far edge is not seen yet is on the sidewalk until a seen
-cell says otherwise: it was a trap (`config/scenarios/infeasible.yaml`: routes screened as
-leaving the sidewalk in time through unseen cells, flown onto a ring 8 m wide, broke R3).
-A route from seen grass into unseen cells stays off the sidewalk, as before.
+Unseen cells: by default a label signal at a cell the camera has not seen reads as the last
+seen value along the same trace (a map view that knows what was seen has `seen(north,
+east)`), so a route that enters a sidewalk whose far edge is not seen yet stays on the
+sidewalk until a seen cell says otherwise. Planning screens routes on the optimistic reading
+(`OPTIMISTIC`: unseen is nothing in particular) and uses this one for what it is about to
+commit to (`planning.screening.commit_problems`).
 
 Stop signs: `stop_obs` is 1 while a stop sign not yet served is within `approach_m` and not
 behind the vehicle; `at_stop` is 1 at the sample where the vehicle has stopped within
@@ -48,6 +48,12 @@ class SignalParams:
     approach_m: float = 3.0
     at_stop_m: float = 1.0
     stopped_kph: float = 0.2  # as the rules file's `stopped` definition
+    # an unseen cell reads as the last seen label along the trace (False: as the map's
+    # prior, i.e. as nothing in particular: the optimistic reading)
+    hold_unseen: bool = True
+
+
+OPTIMISTIC = SignalParams(hold_unseen=False)
 
 
 class SignalDeriver:
@@ -73,7 +79,7 @@ class SignalDeriver:
             "dist_o_m": min(float(self.view.dist_o_m(north_m, east_m)), MAX_DIST_O_M),
         }
         seen_at = getattr(self.view, "seen", None)  # the view is replaced as the map grows
-        seen = seen_at is None or seen_at(north_m, east_m)
+        seen = seen_at is None or not self.p.hold_unseen or seen_at(north_m, east_m)
         for lab in self.p.labels:
             if seen or lab not in self._last:
                 out[lab] = float(self.view.label_probability(lab, north_m, east_m))

@@ -6,16 +6,35 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from scipy import ndimage
 
 from .costmap import CostMap, stop_signs
 from .semantic import SemanticGrid
 
+HOLE_FILL_CELLS = 3  # closing window: fills misclassified cells up to about 2 cells wide
+
 
 class BeliefView:
+    """Label probabilities are read from a grey-scale *closing* of each label's layer over
+    the seen cells (`HOLE_FILL_CELLS`): a few cells of a sidewalk misread as grass are not
+    a way off it. Raw, they were: 8 of 79 samples of a crossing read "off the sidewalk",
+    each satisfied the exit rule's F[0,5] anew, and routes were screened across a ring that
+    takes 7.5 s to cross under a 5 s rule. A closing keeps the band's width."""
+
     def __init__(self, costmap: CostMap, grid: SemanticGrid) -> None:
         self.costmap = costmap
         self.grid = grid
         self._stops = stop_signs(grid.probs, grid.known, grid.spec, grid.labels)
+        self._closed: dict[int, np.ndarray] = {}
+
+    def _layer(self, k: int) -> np.ndarray:
+        layer = self._closed.get(k)
+        if layer is None:
+            raw = np.where(self.grid.known, self.grid.probs[:, :, k], 0.0)
+            layer = ndimage.grey_closing(raw, size=(HOLE_FILL_CELLS, HOLE_FILL_CELLS))
+            layer = np.where(self.grid.known, layer, 0.0)
+            self._closed[k] = layer
+        return layer
 
     def dist_o_m(self, north_m: float, east_m: float) -> float:
         return float(self.costmap.dist_o_at(np.array([north_m]), np.array([east_m]))[0])
@@ -23,7 +42,10 @@ class BeliefView:
     def label_probability(self, label: str, north_m: float, east_m: float) -> float:
         if label not in self.grid.labels:
             return 0.0
-        return float(self.grid.probs_at(north_m, east_m)[self.grid.index(label)])
+        i, j = self.grid.spec.cell_of(north_m, east_m)
+        if not (0 <= i < self.grid.spec.rows and 0 <= j < self.grid.spec.cols):
+            return 0.0
+        return float(self._layer(self.grid.index(label))[i, j])
 
     def seen(self, north_m: float, east_m: float) -> bool:
         """Whether the camera has seen the cell (its label probabilities are evidence)."""

@@ -19,7 +19,7 @@ import numpy as np
 from scipy import ndimage
 
 from ..rules import ModeRules
-from ..signals import MapView, signals_along
+from ..signals import OPTIMISTIC, MapView, signals_along
 from .grid_planner import GridPlanner
 from .problem import Problem, StartInLethal, crop
 from .screening import Screener, ScreeningResult
@@ -108,6 +108,13 @@ def nearest_free(problem: Problem, max_m: float) -> tuple[float, float] | None:
     return problem.centre(int(ii[i, j]), int(jj[i, j]))
 
 
+def commit_distance_m(settings: RouteSettings) -> float:
+    """How far ahead a route commits the vehicle: its braking distance at the route speed
+    plus the distance flown in the reaction time (`screening.commit_problems`)."""
+    v = settings.speed_m_s
+    return v * v / (2 * settings.accel_m_s2) + v * settings.reaction_s
+
+
 def plan_route(
     cost: np.ndarray,
     resolution_m: float,
@@ -178,10 +185,17 @@ def plan_route(
         )
 
     def signals(tr: Trajectory) -> dict[str, np.ndarray]:
+        sig = signals_along(tr, view, OPTIMISTIC)
+        return out_of_buffer(sig, mode.clearance_m) if head else sig
+
+    def pessimistic(tr: Trajectory) -> dict[str, np.ndarray]:
         sig = signals_along(tr, view)
         return out_of_buffer(sig, mode.clearance_m) if head else sig
 
-    screener = Screener(mode.specs if screen else (), signals, make, settings.dt_s, history=history)
+    screener = Screener(
+        mode.specs if screen else (), signals, make, settings.dt_s, history=history,
+        pessimistic=pessimistic, commit_m=commit_distance_m(settings),
+    )  # fmt: skip
     result = screener.screen(problem, planner or GridPlanner(16))
     best = np.concatenate([np.array(head, float).reshape(-1, 2), result.best.path])
     path, stops = with_stops(best)

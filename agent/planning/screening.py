@@ -105,6 +105,46 @@ def judge(
 SEEN_RULE = "seen ahead"  # the pseudo-rule of `unseen_within` in screening results
 
 
+def commit_problems(
+    specs: Sequence[Spec],
+    traj: Trajectory,
+    seen: Callable[[float, float], bool] | None,
+    pessimistic: SignalFn | None,
+    commit_m: float,
+    dt: float,
+    history: Mapping[str, np.ndarray] | None = None,
+) -> list[SpecResult]:
+    """What the route is about to commit to, judged pessimistically about unseen cells.
+
+    Routes are screened optimistically (an unseen cell is nothing in particular); within
+    `commit_m` of its start (the stopping distance, with the reaction time) the route must
+    run over seen cells, and a rule broken under the pessimistic reading (an unseen cell is
+    what was seen last along the route: a sidewalk goes on) must not start being broken
+    there. Farther on, the camera will have seen it before the vehicle has to decide. A
+    vehicle that screened optimistically only flew onto a sidewalk ring too wide to leave
+    in time (`config/scenarios/infeasible.yaml`); pessimistic everywhere, it took a 26 m
+    detour around a 1.5 m band whose far edge it had not seen yet."""
+    if commit_m <= 0 or len(traj.t_s) == 0:
+        return []
+    steps = np.linalg.norm(np.diff(traj.pos_ne_m, axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(steps)])
+    k_commit = int(np.searchsorted(arc, commit_m, side="right"))
+    t_commit = float(traj.t_s[min(k_commit, len(traj.t_s) - 1)])
+    out: list[SpecResult] = []
+    if seen is not None:
+        blind = unseen_within(traj, seen, commit_m)
+        if blind is not None:
+            out.append(SpecResult(SEEN_RULE, -1.0, (Violation(0.0, blind, -1.0, Const(False)),)))
+    if pessimistic is not None:
+        sig = pessimistic(traj)
+        for s in specs:
+            rho, viol = judge(s.formula, sig, dt, history)
+            soon = tuple(v for v in viol if v.t_start <= t_commit)
+            if rho < 0 and soon:
+                out.append(SpecResult(f"{s.rule_id} (unseen ahead)", rho, soon))
+    return out
+
+
 def unseen_within(
     traj: Trajectory, seen: Callable[[float, float], bool], distance_m: float
 ) -> float | None:
@@ -139,12 +179,14 @@ class Screener:
         tolerated_cost_ratio: float = 1.1,
         history: Mapping[str, np.ndarray] | None = None,
         seen: Callable[[float, float], bool] | None = None,
-        sensing_m: float = 0.0,
+        pessimistic: SignalFn | None = None,
+        commit_m: float = 0.0,
     ) -> None:
         self.specs = [s for s in specs if s.kind in ("hard", "map")]
         self.history = history
         self.seen = seen
-        self.sensing_m = sensing_m
+        self.pessimistic = pessimistic
+        self.commit_m = commit_m
         self.signals = signals
         self.make_trajectory = make_trajectory
         self.dt_s = dt_s
@@ -161,12 +203,11 @@ class Screener:
         for s in self.specs:
             rho, viol = judge(s.formula, sig, self.dt_s, self.history)
             results.append(SpecResult(s.rule_id, rho, viol))
-        if self.seen is not None and self.specs:
-            blind = unseen_within(traj, self.seen, self.sensing_m)
-            if blind is not None:
-                results.append(
-                    SpecResult(SEEN_RULE, -1.0, (Violation(0.0, blind, -1.0, Const(False)),))
-                )
+        if self.specs:
+            results += commit_problems(
+                self.specs, traj, self.seen, self.pessimistic, self.commit_m, self.dt_s,
+                self.history,
+            )  # fmt: skip
         return Candidate(path, traj, path_cost(problem, path), tuple(results), note=note)
 
     def screen(self, problem: Problem, planner: GridPlanner | None = None) -> ScreeningResult:
@@ -209,19 +250,23 @@ class Screener:
         return np.concatenate(pts) if pts else np.zeros((0, 2))
 
     def _reweighted(self, problem: Problem, spots: np.ndarray) -> Problem:
-        """Costs multiplied around where the violation happened (lethal cells stay lethal)."""
+        """Costs multiplied once around where the violation happened (lethal cells stay
+        lethal). Overlapping discs used to compound the factor, 4^50 overflowed to inf and
+        the goal became "lethal" (a failed plan on a free map)."""
         cost = problem.cost.copy()
         r = problem.resolution_m
         rows, cols = cost.shape
         rad = int(math.ceil(self.radius / r))
+        near = np.zeros(cost.shape, dtype=bool)
         for n, e in spots[:: max(1, len(spots) // 50)]:
             i, j = problem.cell((float(n), float(e)))
             i0, i1 = max(0, i - rad), min(rows, i + rad + 1)
             j0, j1 = max(0, j - rad), min(cols, j + rad + 1)
+            if i0 >= i1 or j0 >= j1:
+                continue
             ii, jj = np.mgrid[i0:i1, j0:j1]
-            near = np.hypot(ii - i, jj - j) <= rad
-            block = cost[i0:i1, j0:j1]
-            block[near] *= self.reweight  # inf stays inf
+            near[i0:i1, j0:j1] |= np.hypot(ii - i, jj - j) <= rad
+        cost[near] *= self.reweight  # inf stays inf
         return Problem(
             cost, r, problem.origin_n_m, problem.origin_e_m, problem.start_ne_m, problem.goal_ne_m
         )

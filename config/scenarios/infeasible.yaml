@@ -1,9 +1,15 @@
 # Rules that cannot all hold: the start is a grass island inside a sidewalk ring 8 m wide,
 # and the goal lies outside it. Every way out crosses at least 8 m of sidewalk, which takes
 # over 7 s at the route speed under the 5 km/h limit, and rule 3 allows 5 s on a sidewalk:
-# every route violates R1 or R3. The agent must end in a typed screening failure (no route
-# satisfies the hard rules), hold, and land where it is, never fly a violating route
-# (tests/sim/test_infeasible.py).
+# every route violates R1 or R3. The agent should end in a typed screening failure (no
+# route satisfies the hard rules), hold, and land on the island.
+# Today (2026-12-16) it does not, and this file is the reproducer: the camera looks ahead
+# (60 degrees down), so the ring is seen only in the directions flown; routes through unseen
+# cells are screened optimistically, and after ~40 s of screening failures along the
+# island's edge one route enters the ring where its entry was not yet seen, and the vehicle
+# lands on it ("no safe plan for 20 s"). Requiring every route's first braking distance to
+# be seen keeps it on the island but stalls the paper flights whose camera has not looked
+# sideways yet (6 of 20): the agent would have to turn to look before it moves.
 name: infeasible
 description: a grass island in a sidewalk ring 8 m wide; no route out satisfies R1 and R3
 seed: 0
