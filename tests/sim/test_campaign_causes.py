@@ -19,7 +19,7 @@ from agent.pilot import Pilot
 
 
 def _trial(tmp_path: Path, seed: int) -> tuple[dict[str, Any], Any]:
-    t = Trial("paper", "config/agent.yaml", "agent", seed, str(tmp_path))
+    t = Trial("open", "config/agent.yaml", "agent", seed, str(tmp_path))
     summ = run_trial(t)
     return summ, load_record(t.dir)
 
@@ -36,13 +36,37 @@ def _no_landing_spot_check(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_energy_landing_waits_until_off_the_sidewalk(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fix: str
 ) -> None:
-    """Seed 173: the battery ran short while the vehicle crossed the sidewalk band; landing
-    there kept it on the sidewalk longer than R3's exit time."""
+    """Seed 173 of the 200-seed campaign (before the disturbance fix): the battery ran short
+    while the vehicle crossed the sidewalk band, and landing there kept it on the sidewalk
+    longer than R3's exit time. Here the battery is made to run short at the moment the
+    vehicle is on the band of the short scenario (low battery mode, 3 s exit rule)."""
+    import math
+
+    from agent.config import load_config
+    from agent.evaluation.report import write_report
+    from agent.rules import load_rules
+    from sitl.agent_sim import fly_lockstep
+    from sitl.scenario import load_scenario, scenario_path
+
     if fix == "removed":
         _no_landing_spot_check(monkeypatch)
-    summ, rec = _trial(tmp_path, 173)
-    landed_short = [e for e in rec.events_of("phase") if "energy" in e.get("reason", "")]
-    assert landed_short, "the trial no longer runs short of energy: pick another seed"
+    held: dict[str, Any] = {}
+
+    def short_on_the_band(percent: float, rate: float, critical: float) -> float:
+        on_band = held["agent"].flight.signals.get("sidewalk", 0.0) > 0.5
+        held["short"] = held.get("short", False) or on_band
+        # short of the goal, but more than the descent: time to fly off the band first
+        return 20.0 if held["short"] else math.inf
+
+    monkeypatch.setattr(energy, "seconds_left", short_on_the_band)
+    cfg = load_config("config/agent.yaml")
+    rules = load_rules(cfg.rules_file)
+    sc = load_scenario(scenario_path("short"))
+    fly_lockstep(sc, cfg, rules, record_dir=tmp_path, charge_compute=False,
+                 setup=lambda agent, veh: held.update(agent=agent))  # fmt: skip
+    rec = load_record(tmp_path)
+    summ = write_report(rec, rules)
+    assert held.get("short"), "the vehicle never reached the band: the test tests nothing"
     if fix == "removed":
         assert _violations(summ, "R3", "low_battery") > 0
         return
@@ -71,11 +95,13 @@ def test_energy_landing_waits_for_the_stop_sign_pause(
 
 
 @pytest.mark.parametrize("fix", ["on", "removed"])
-def test_disturbance_compensation_keeps_low_battery_speed_on_the_truth(
+def test_disturbance_compensation_keeps_speed_and_stops_on_the_truth(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fix: str
 ) -> None:
-    """Seed 92: after a U-turn in a tailwind the true speed passed 3 km/h with 2.2 km/h
-    commanded (the wind the velocity loop leaves adds to the command)."""
+    """The wind the velocity loop leaves adds to every command: without the compensation
+    this trial's true speed passes 3 km/h in low battery with 2.3 km/h commanded, and its
+    stop at the sign drifts above 0.2 km/h (R4.1/R4.2; 40 of 40 trials of seeds 80-119
+    broke a stop-sign rule without it)."""
     if fix == "removed":
         orig_init = Pilot.__init__
 
@@ -84,8 +110,9 @@ def test_disturbance_compensation_keeps_low_battery_speed_on_the_truth(
             self.disturbance = None
 
         monkeypatch.setattr(Pilot, "__init__", no_observer)
-    summ, _ = _trial(tmp_path, 92)
+    summ, _ = _trial(tmp_path, 110)
     if fix == "removed":
         assert _violations(summ, "R1", "low_battery") > 0
+        assert _violations(summ, "R4.2", "normal") > 0
         return
-    assert summ["hard_violations"] == 0, json.dumps(summ["rules"]["R1"])
+    assert summ["hard_violations"] == 0, json.dumps(summ["rules"])

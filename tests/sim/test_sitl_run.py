@@ -41,7 +41,7 @@ def test_sitl_run_serves_vehicle_and_camera():
         assert ok and img.shape == (352, 352, 3)
         out = vehicle_check(p_out)
         assert out.returncode == 0, out.stderr
-        assert "remaining_percent=40.0" in out.stdout  # the scenario's battery
+        assert "remaining_percent=42.0" in out.stdout  # the scenario's battery
     finally:
         proc.terminate()
         proc.wait(timeout=10)

@@ -42,8 +42,16 @@ def test_the_scenarios_cover_each_rule():
     paper = Scene(load_scenario(PAPER))
     assert paper.label_at(20.0, 0.0) == "sidewalk"
     assert paper.stop_signs and paper.trees
-    # the trees are near the direct line: inside the 2 m buffer, outside the crown
-    assert all(0.5 < paper.dist_o_m(t.north_m, 0.0) < 2.0 for t in paper.trees)
+    # the two trees by the direct line: inside the 2 m buffer, outside the crown
+    by_line = [t for t in paper.trees if abs(t.north_m - 18.4) > 0.5]
+    assert len(by_line) == 2
+    assert all(0.5 < paper.dist_o_m(t.north_m, 0.0) < 2.0 for t in by_line)
+    # the hedge south of the band: closed but for one gap, where the stop sign stands
+    hedge = sorted(t.east_m for t in paper.trees if abs(t.north_m - 18.4) <= 0.5)
+    gaps = [(a, b) for a, b in zip(hedge, hedge[1:], strict=False) if b - a > 2.0]
+    assert len(gaps) == 1
+    ((sign_n, sign_e),) = paper.stop_signs
+    assert gaps[0][0] < sign_e < gaps[0][1] and sign_n < 18.4
 
 
 @pytest.mark.parametrize(
