@@ -147,7 +147,7 @@ def rescreen(
         return out_of_buffer(p, mode.clearance_m) if route.escape else p
 
     specs = [s for s in mode.specs if s.kind in ("hard", "map")]
-    for problem in commit_problems(specs, rest, None, pessimistic, commit_m, dt, history):
+    for problem in commit_problems(specs, rest, pessimistic, commit_m, dt, history):
         return f"the route is about to commit to {problem.rule_id} ({problem.robustness:.2f})"
     return None
 

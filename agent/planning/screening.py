@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..rules import Spec
-from ..stl import Always, Const, Formula, Violation, robustness, violations
+from ..stl import Always, Formula, Violation, robustness, violations
 from ..stl.syntax import horizon_samples
 from .grid_planner import GridPlanner, shortcut
 from .problem import PlanningError, Problem, crop, path_cost
@@ -102,13 +102,9 @@ def judge(
     return rho, viol
 
 
-SEEN_RULE = "seen ahead"  # the pseudo-rule of `unseen_within` in screening results
-
-
 def commit_problems(
     specs: Sequence[Spec],
     traj: Trajectory,
-    seen: Callable[[float, float], bool] | None,
     pessimistic: SignalFn | None,
     commit_m: float,
     dt: float,
@@ -116,14 +112,14 @@ def commit_problems(
 ) -> list[SpecResult]:
     """What the route is about to commit to, judged pessimistically about unseen cells.
 
-    Routes are screened optimistically (an unseen cell is nothing in particular); within
-    `commit_m` of its start (the stopping distance, with the reaction time) the route must
-    run over seen cells, and a rule broken under the pessimistic reading (an unseen cell is
-    what was seen last along the route: a sidewalk goes on) must not start being broken
-    there. Farther on, the camera will have seen it before the vehicle has to decide. A
-    vehicle that screened optimistically only flew onto a sidewalk ring too wide to leave
-    in time (`config/scenarios/infeasible.yaml`); pessimistic everywhere, it took a 26 m
-    detour around a 1.5 m band whose far edge it had not seen yet."""
+    Routes are screened optimistically (an unseen cell is nothing in particular); a rule
+    broken under the pessimistic reading (an unseen cell is what was seen last along the
+    route: a sidewalk goes on) must not start being broken within `commit_m` of the route's
+    start (the stopping distance, with the reaction time). Farther on, the camera will have
+    seen it before the vehicle has to decide. Screened optimistically only, a vehicle flew
+    straight onto a sidewalk ring too wide to leave in time (`config/scenarios/
+    infeasible.yaml`, which still shows a later way in); pessimistic everywhere, it took a
+    26 m detour around a 1.5 m band whose far edge it had not seen yet."""
     if commit_m <= 0 or len(traj.t_s) == 0:
         return []
     steps = np.linalg.norm(np.diff(traj.pos_ne_m, axis=0), axis=1)
@@ -131,10 +127,6 @@ def commit_problems(
     k_commit = int(np.searchsorted(arc, commit_m, side="right"))
     t_commit = float(traj.t_s[min(k_commit, len(traj.t_s) - 1)])
     out: list[SpecResult] = []
-    if seen is not None:
-        blind = unseen_within(traj, seen, commit_m)
-        if blind is not None:
-            out.append(SpecResult(SEEN_RULE, -1.0, (Violation(0.0, blind, -1.0, Const(False)),)))
     if pessimistic is not None:
         sig = pessimistic(traj)
         for s in specs:
@@ -143,26 +135,6 @@ def commit_problems(
             if rho < 0 and soon:
                 out.append(SpecResult(f"{s.rule_id} (unseen ahead)", rho, soon))
     return out
-
-
-def unseen_within(
-    traj: Trajectory, seen: Callable[[float, float], bool], distance_m: float
-) -> float | None:
-    """The time of the first unseen sample within `distance_m` of the route's start along
-    it (None: all seen). The rules are screened on what the camera has seen, unseen cells
-    being taken as what was last seen; so the route must not reach an unseen cell before it
-    could stop: a vehicle flying at 1 m/s into a cell it saw 1 m ahead (the camera sees
-    about 2.9 m ahead from 5 m up) could not stop on the grass when that cell turned out to
-    be the start of a sidewalk ring too wide to leave in time (`infeasible.yaml`)."""
-    if distance_m <= 0 or len(traj.t_s) == 0:
-        return None
-    steps = np.linalg.norm(np.diff(traj.pos_ne_m, axis=0), axis=1)
-    arc = np.concatenate([[0.0], np.cumsum(steps)])
-    for k in np.flatnonzero(arc <= distance_m):
-        n, e = traj.pos_ne_m[k]
-        if not seen(float(n), float(e)):
-            return float(traj.t_s[k])
-    return None
 
 
 class Screener:
@@ -178,13 +150,11 @@ class Screener:
         max_rounds: int = 4,
         tolerated_cost_ratio: float = 1.1,
         history: Mapping[str, np.ndarray] | None = None,
-        seen: Callable[[float, float], bool] | None = None,
         pessimistic: SignalFn | None = None,
         commit_m: float = 0.0,
     ) -> None:
         self.specs = [s for s in specs if s.kind in ("hard", "map")]
         self.history = history
-        self.seen = seen
         self.pessimistic = pessimistic
         self.commit_m = commit_m
         self.signals = signals
@@ -205,9 +175,8 @@ class Screener:
             results.append(SpecResult(s.rule_id, rho, viol))
         if self.specs:
             results += commit_problems(
-                self.specs, traj, self.seen, self.pessimistic, self.commit_m, self.dt_s,
-                self.history,
-            )  # fmt: skip
+                self.specs, traj, self.pessimistic, self.commit_m, self.dt_s, self.history
+            )
         return Candidate(path, traj, path_cost(problem, path), tuple(results), note=note)
 
     def screen(self, problem: Problem, planner: GridPlanner | None = None) -> ScreeningResult:
@@ -280,8 +249,10 @@ class Screener:
         b = min(len(path) - 1, int(seg.max()) + 1 + (grow - 1))
         sub = _cropped(problem, path[a], path[b], margin_m=self.radius * (1 + grow))
         middle = planner.solve(sub)
-        spliced = np.concatenate([path[:a], middle, path[b + 1 :]])
-        return shortcut(problem, spliced)  # on the re-weighted map: keeps the repair
+        # smoothed on the re-weighted map (keeps the repair); the rest is kept as it was: the
+        # whole spliced path used to be shortcut, so waypoints far from the violation moved
+        middle = shortcut(problem, np.asarray(middle, float))
+        return np.concatenate([path[:a], middle, path[b + 1 :]])
 
     def _classify(self, cands: list[Candidate]) -> None:
         ok = [c for c in cands if c.satisfied]

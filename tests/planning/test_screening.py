@@ -69,3 +69,20 @@ def test_screening_repairs_only_the_violating_segment():
     longest = lengths.max() * 0.1 if len(lengths) else 0.0
     assert longest < 3.0  # low battery: off the sidewalk within 3 s
     assert [c.classification for c in res.candidates].count("violating") >= 1
+
+
+def test_a_segment_repair_keeps_the_path_outside_its_window() -> None:
+    """Issue 13: "the repair changed the middle only" was claimed by comparing the two ends of
+    a two-waypoint path; the whole spliced path was in fact re-smoothed. Here the violation
+    lies on the third of five segments: the waypoints before and after the window stay."""
+    spec, g, cm, mode = world()
+    problem = Problem(
+        cm.cost, spec.resolution_m, spec.origin_n_m, spec.origin_e_m, (0.0, 0.0), (40.0, 0.0)
+    )
+    path = np.array([[0.0, 0.0], [5.0, 1.0], [12.0, 1.0], [28.0, 1.0], [34.0, 1.0], [40.0, 0.0]])
+    screener = Screener(mode.specs, lambda tr: {}, lambda p: None, dt_s=0.1)
+    spots = np.array([[20.0, 1.0]])  # on segment 2 (12 -> 28)
+    out = screener._repair_segment(problem, path, spots, grow=1, planner=GridPlanner(16))
+    assert np.array_equal(out[:2], path[:2])  # before the window: untouched
+    assert np.array_equal(out[-2:], path[-2:])  # after it: untouched
+    assert np.allclose(out[2], path[2]) and np.allclose(out[-3], path[3])  # the window's ends
