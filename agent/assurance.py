@@ -28,7 +28,7 @@ from .mission import RulePredicted, RuleViolated
 from .planning.route import HiddenSigns, Route, out_of_buffer
 from .planning.screening import commit_problems, judge
 from .rules import ModeRules
-from .signals import OPTIMISTIC, MapView, signals_along
+from .signals import OPTIMISTIC, MapView, held_labels, signals_along
 from .stl import OnlineMonitor, Verdict
 
 log = get_logger("assurance")
@@ -142,12 +142,11 @@ def rescreen(
         if rho < 0:
             return f"the rest of the route would violate {s.rule_id} ({rho:.2f})"
 
-    def pessimistic(tr: Any) -> dict[str, np.ndarray]:
-        p = signals_along(tr, hidden)
-        return out_of_buffer(p, mode.clearance_m) if route.escape else p
+    def pessimistic(tr: Any, opt: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return held_labels(tr, hidden, opt)
 
     specs = [s for s in mode.specs if s.kind in ("hard", "map")]
-    for problem in commit_problems(specs, rest, pessimistic, commit_m, dt, history):
+    for problem in commit_problems(specs, rest, sig, pessimistic, commit_m, dt, history):
         return f"the route is about to commit to {problem.rule_id} ({problem.robustness:.2f})"
     return None
 

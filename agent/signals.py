@@ -113,3 +113,28 @@ def signals_along(
         for p, v in zip(traj.pos_ne_m, traj.vel_ne_m_s, strict=True)
     ]
     return {k: np.array([r[k] for r in rows]) for k in (rows[0] if rows else {})}
+
+
+def held_labels(
+    traj: Trajectory, view: MapView, sig: dict[str, np.ndarray], params: SignalParams | None = None
+) -> dict[str, np.ndarray]:
+    """`sig` (the optimistic signals of `traj`) with its label columns read the pessimistic
+    way: an unseen cell continues the last seen label. Only labels differ between the two
+    readings, so the distance lookups, the dearest part, are not repeated."""
+    p = params or SignalParams()
+    seen_at = getattr(view, "seen", None)
+    if seen_at is None:
+        return sig
+    out = dict(sig)
+    for lab in p.labels:
+        if lab not in sig:
+            continue
+        col = np.asarray(sig[lab], float).copy()
+        last: float | None = None
+        for k, (n, e) in enumerate(traj.pos_ne_m):
+            if seen_at(float(n), float(e)):
+                last = float(col[k])
+            elif last is not None:
+                col[k] = last
+        out[lab] = col
+    return out

@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from scipy import ndimage
+from numpy.lib.stride_tricks import sliding_window_view
 
 from .costmap import CostMap, stop_signs
 from .semantic import SemanticGrid
@@ -25,16 +25,23 @@ class BeliefView:
         self.costmap = costmap
         self.grid = grid
         self._stops = stop_signs(grid.probs, grid.known, grid.spec, grid.labels)
-        self._closed: dict[int, np.ndarray] = {}
 
-    def _layer(self, k: int) -> np.ndarray:
-        layer = self._closed.get(k)
-        if layer is None:
-            raw = np.where(self.grid.known, self.grid.probs[:, :, k], 0.0)
-            layer = ndimage.grey_closing(raw, size=(HOLE_FILL_CELLS, HOLE_FILL_CELLS))
-            layer = np.where(self.grid.known, layer, 0.0)
-            self._closed[k] = layer
-        return layer
+    def _closed_at(self, k: int, i: int, j: int) -> float:
+        """The closing of label k's layer (unseen cells 0) at cell (i, j), from the cells
+        around it only: a view lives for one frame, and closing the whole grid per view cost
+        more than every lookup of a flight together."""
+        grid, h = self.grid, HOLE_FILL_CELLS // 2
+        if not grid.weight[i, j] > 0:
+            return 0.0
+        r0, c0 = i - 2 * h, j - 2 * h
+        size = 4 * h + 1
+        patch = np.zeros((size, size), np.float32)
+        a, b = max(r0, 0), min(i + 2 * h + 1, grid.spec.rows)
+        c, d = max(c0, 0), min(j + 2 * h + 1, grid.spec.cols)
+        known = grid.weight[a:b, c:d] > 0
+        patch[a - r0 : b - r0, c - c0 : d - c0] = np.where(known, grid.probs[a:b, c:d, k], 0.0)
+        dilated = sliding_window_view(patch, (2 * h + 1, 2 * h + 1)).max(axis=(2, 3))
+        return float(dilated.min())
 
     def dist_o_m(self, north_m: float, east_m: float) -> float:
         return float(self.costmap.dist_o_at(np.array([north_m]), np.array([east_m]))[0])
@@ -45,7 +52,7 @@ class BeliefView:
         i, j = self.grid.spec.cell_of(north_m, east_m)
         if not (0 <= i < self.grid.spec.rows and 0 <= j < self.grid.spec.cols):
             return 0.0
-        return float(self._layer(self.grid.index(label))[i, j])
+        return self._closed_at(self.grid.index(label), i, j)
 
     def seen(self, north_m: float, east_m: float) -> bool:
         """Whether the camera has seen the cell (its label probabilities are evidence)."""

@@ -19,7 +19,7 @@ import numpy as np
 from scipy import ndimage
 
 from ..rules import ModeRules
-from ..signals import OPTIMISTIC, MapView, signals_along
+from ..signals import OPTIMISTIC, MapView, held_labels, signals_along
 from .grid_planner import GridPlanner
 from .problem import Problem, StartInLethal, crop
 from .screening import Screener, ScreeningResult
@@ -188,9 +188,8 @@ def plan_route(
         sig = signals_along(tr, view, OPTIMISTIC)
         return out_of_buffer(sig, mode.clearance_m) if head else sig
 
-    def pessimistic(tr: Trajectory) -> dict[str, np.ndarray]:
-        sig = signals_along(tr, view)
-        return out_of_buffer(sig, mode.clearance_m) if head else sig
+    def pessimistic(tr: Trajectory, sig: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return held_labels(tr, view, sig)
 
     screener = Screener(
         mode.specs if screen else (), signals, make, settings.dt_s, history=history,

@@ -62,6 +62,8 @@ class ScreeningResult:
 
 
 SignalFn = Callable[[Trajectory], dict[str, np.ndarray]]
+# the pessimistic signals of a trajectory from its optimistic ones (`commit_problems`)
+PessimisticFn = Callable[[Trajectory, dict[str, np.ndarray]], dict[str, np.ndarray]]
 TrajectoryFn = Callable[[np.ndarray], Trajectory]
 
 
@@ -105,7 +107,8 @@ def judge(
 def commit_problems(
     specs: Sequence[Spec],
     traj: Trajectory,
-    pessimistic: SignalFn | None,
+    sig: dict[str, np.ndarray],
+    pessimistic: PessimisticFn | None,
     commit_m: float,
     dt: float,
     history: Mapping[str, np.ndarray] | None = None,
@@ -128,9 +131,9 @@ def commit_problems(
     t_commit = float(traj.t_s[min(k_commit, len(traj.t_s) - 1)])
     out: list[SpecResult] = []
     if pessimistic is not None:
-        sig = pessimistic(traj)
+        worst = pessimistic(traj, sig)
         for s in specs:
-            rho, viol = judge(s.formula, sig, dt, history)
+            rho, viol = judge(s.formula, worst, dt, history)
             soon = tuple(v for v in viol if v.t_start <= t_commit)
             if rho < 0 and soon:
                 out.append(SpecResult(f"{s.rule_id} (unseen ahead)", rho, soon))
@@ -150,7 +153,7 @@ class Screener:
         max_rounds: int = 4,
         tolerated_cost_ratio: float = 1.1,
         history: Mapping[str, np.ndarray] | None = None,
-        pessimistic: SignalFn | None = None,
+        pessimistic: PessimisticFn | None = None,
         commit_m: float = 0.0,
     ) -> None:
         self.specs = [s for s in specs if s.kind in ("hard", "map")]
@@ -175,7 +178,7 @@ class Screener:
             results.append(SpecResult(s.rule_id, rho, viol))
         if self.specs:
             results += commit_problems(
-                self.specs, traj, self.pessimistic, self.commit_m, self.dt_s, self.history
+                self.specs, traj, sig, self.pessimistic, self.commit_m, self.dt_s, self.history
             )
         return Candidate(path, traj, path_cost(problem, path), tuple(results), note=note)
 

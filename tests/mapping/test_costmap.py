@@ -152,3 +152,33 @@ def test_the_planners_buffer_grows_by_the_measured_position_error() -> None:
     veh = cfg.vehicle.model_copy(update={"position_error_m": 1.5})
     wide = WorldModel(cfg.model_copy(update={"vehicle": veh}), rules, "normal")
     assert wide.params_for(rules.modes["normal"]).clearance_m == pytest.approx(base + 1.5)
+
+
+def test_belief_view_fills_misread_cells_and_keeps_the_band_width() -> None:
+    """A few sidewalk cells misread as grass were ways off the sidewalk for the exit rule;
+    the view's closing fills them, keeps the band's edges, and equals scipy's grey closing
+    (zero outside what was seen) at every seen cell."""
+    from scipy import ndimage
+
+    from agent.mapping.view import HOLE_FILL_CELLS, BeliefView
+
+    spec = GridSpec.square(10, 0.25, -5, -5)
+    label = np.zeros(spec.shape, int)  # grass
+    label[16:24, :] = 1  # a sidewalk band 2 m wide
+    label[19, 10] = label[20, 25] = label[19:21, 30] = 0  # misread cells inside it
+    g = truth_grid(spec, label)
+    g.weight[:, 36:] = 0  # not seen yet
+    cm = build_costmap(spec, g.probs, g.known, params("normal"))
+    view = BeliefView(cm, g)
+
+    def at(i: int, j: int) -> float:
+        n, e = spec.origin_n_m + (i + 0.5) * 0.25, spec.origin_e_m + (j + 0.5) * 0.25
+        return view.label_probability("sidewalk", n, e)
+
+    assert at(19, 10) == 1.0 and at(20, 25) == 1.0 and at(19, 30) == 1.0  # holes filled
+    assert at(15, 5) == 0.0 and at(24, 5) == 0.0 and at(16, 5) == 1.0 and at(23, 5) == 1.0
+    assert at(20, 37) == 0.0  # unseen stays unknown
+    raw = np.where(g.known, g.probs[:, :, 1], 0.0)
+    ref = ndimage.grey_closing(raw, size=HOLE_FILL_CELLS, mode="constant", cval=0.0)
+    for i, j in [(i, j) for i in range(2, 38, 3) for j in range(2, 34, 3)]:
+        assert at(i, j) == pytest.approx(ref[i, j]), (i, j)
