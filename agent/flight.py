@@ -526,9 +526,15 @@ def snapshot_later(world: WorldModel) -> Callable[[], dict[str, np.ndarray]]:
 
 
 def _timed(job: Callable[[], Route]) -> tuple[Route | None, str | None, float]:
+    """Run a planning job: (route, None, ms), or (None, the error, ms) when it failed. A bug
+    in the planner is a failed plan too (hold, retry, land), never the end of the mission:
+    an IndexError in screening once ended a campaign trial's whole agent."""
     w0 = time.perf_counter()
     try:
         route = job()
     except PlanningError as e:
         return None, f"{type(e).__name__}: {e}", (time.perf_counter() - w0) * 1000
+    except Exception as e:  # noqa: BLE001 - any planner bug: logged, typed as a failed plan
+        log.exception("planner error", error=f"{type(e).__name__}: {e}")
+        return None, f"planner error: {type(e).__name__}: {e}", (time.perf_counter() - w0) * 1000
     return route, None, (time.perf_counter() - w0) * 1000

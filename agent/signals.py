@@ -131,7 +131,10 @@ def held_labels(
             continue
         col = np.asarray(sig[lab], float).copy()
         last: float | None = None
-        for k, (n, e) in enumerate(traj.pos_ne_m):
+        # `sig` may start later than the trajectory (a route that starts by leaving the
+        # buffer is judged from when it is out): its samples are the trajectory's last ones
+        pos = traj.pos_ne_m[len(traj.pos_ne_m) - len(col) :]
+        for k, (n, e) in enumerate(pos):
             if seen_at(float(n), float(e)):
                 last = float(col[k])
             elif last is not None:

@@ -123,12 +123,15 @@ def commit_problems(
     straight onto a sidewalk ring too wide to leave in time (`config/scenarios/
     infeasible.yaml`, which still shows a later way in); pessimistic everywhere, it took a
     26 m detour around a 1.5 m band whose far edge it had not seen yet."""
-    if commit_m <= 0 or len(traj.t_s) == 0:
+    n = len(next(iter(sig.values()))) if sig else 0
+    if commit_m <= 0 or n == 0:
         return []
-    steps = np.linalg.norm(np.diff(traj.pos_ne_m, axis=0), axis=1)
+    # the signals may start later than the trajectory (judged from out of the buffer)
+    pos, t = traj.pos_ne_m[len(traj.t_s) - n :], traj.t_s[len(traj.t_s) - n :]
+    steps = np.linalg.norm(np.diff(pos, axis=0), axis=1)
     arc = np.concatenate([[0.0], np.cumsum(steps)])
     k_commit = int(np.searchsorted(arc, commit_m, side="right"))
-    t_commit = float(traj.t_s[min(k_commit, len(traj.t_s) - 1)])
+    t_commit = float(t[min(k_commit, n - 1)] - t[0])
     out: list[SpecResult] = []
     if pessimistic is not None:
         worst = pessimistic(traj, sig)

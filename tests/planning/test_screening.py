@@ -86,3 +86,21 @@ def test_a_segment_repair_keeps_the_path_outside_its_window() -> None:
     assert np.array_equal(out[:2], path[:2])  # before the window: untouched
     assert np.array_equal(out[-2:], path[-2:])  # after it: untouched
     assert np.allclose(out[2], path[2]) and np.allclose(out[-3], path[3])  # the window's ends
+
+
+def test_commit_check_handles_signals_that_start_after_the_route() -> None:
+    """A route that starts by leaving the buffer is judged from when it is out, so its
+    signals are shorter than its trajectory; the pessimistic re-read indexed past them (an
+    IndexError ended a campaign trial)."""
+    from agent.planning.screening import commit_problems
+    from agent.signals import held_labels
+
+    spec, g, cm, mode = world()
+    view = BeliefView(cm, g)
+    traj = parameterise(np.array([[0.0, 0.0], [30.0, 0.0]]), 1.0, 0.5, -5.0, dt_s=0.1)
+    full = signals_along(traj, view)
+    late = {k: v[20:] for k, v in full.items()}
+    held = held_labels(traj, view, late)
+    assert all(len(v) == len(late["sidewalk"]) for v in held.values())
+    out = commit_problems(mode.specs, traj, late, lambda tr, s: held_labels(tr, view, s), 2.0, 0.1)
+    assert isinstance(out, list)
