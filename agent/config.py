@@ -44,7 +44,9 @@ class VehicleConfig(_Section):
     position_error_m: Annotated[float, Field(ge=0, le=5)] = 0.0
     # time constant of the vehicle's velocity response to offboard setpoints: the model the
     # disturbance observer subtracts from the estimated ground velocity to find the wind the
-    # velocity loop leaves (commands are then offset by it); 0 turns the compensation off
+    # velocity loop leaves (commands are then offset by it); 0 turns the compensation off,
+    # as for a vehicle whose own loop rejects wind (PX4's has integral action: `safenav sim
+    # --px4` flies with 0)
     velocity_response_tau_s: Annotated[float, Field(ge=0, le=5)] = 0.35
 
 

@@ -252,6 +252,11 @@ def fly_px4(
                         cfg.vehicle.speed_error_fraction, PX4_SPEED_ERROR_FRACTION
                     ),
                     "position_error_m": max(cfg.vehicle.position_error_m, PX4_POSITION_ERROR_M),
+                    # PX4's velocity loop rejects wind itself (integral action; SIH has no
+                    # wind): the disturbance observer would only chase the mismatch between
+                    # PX4's response and its first-order model, and push commands to the cap
+                    # (a CI flight broke R1 by 0.06 km/h with it)
+                    "velocity_response_tau_s": 0.0,
                 }
             ),
         }
