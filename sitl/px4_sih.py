@@ -62,11 +62,11 @@ def battery_params(low_battery: bool) -> dict[str, str]:
     """PX4 parameters for the run: PX4's own low-battery failsafe only warns (the agent's
     switch is what is tested); SIH's battery starts full and drains linearly over
     SIM_BAT_DRAIN seconds to SIM_BAT_MIN_PCT. With `low_battery` it crosses the agent's
-    threshold (`PX4_LOW_BATTERY_PERCENT`, 90 %) about 52 s after boot, the middle of the
+    threshold (`PX4_LOW_BATTERY_PERCENT`, 90 %) about 68 s after boot, the middle of the
     paper flight on PX4 (about 100 s with the stop at the sign)."""
     p = {"COM_LOW_BAT_ACT": "0"}
     if low_battery:
-        p.update(SIM_BAT_DRAIN="260", SIM_BAT_MIN_PCT="50")
+        p.update(SIM_BAT_DRAIN="340", SIM_BAT_MIN_PCT="50")
     else:
         p.update(SIM_BAT_DRAIN="600", SIM_BAT_MIN_PCT="90")
     return p
@@ -75,7 +75,7 @@ def battery_params(low_battery: bool) -> dict[str, str]:
 # SIH's battery cannot start at the scenario's 42 % and cross 30 % slowly: a linear drain from
 # 100 % that crosses 30 % midway is so steep that the agent's energy check (correctly) lands
 # short. The low-battery PX4 case therefore moves the agent's threshold to 90 %, crossed at
-# 0.19 %/s, which leaves the same switch to test with a battery that lasts (with a 200 s
+# 0.15 %/s, which leaves the same switch to test with a battery that lasts (with a 200 s
 # drain, 0.25 %/s, the paper flight with its stop landed short: "91 s to the goal, 85 s of
 # battery left").
 PX4_LOW_BATTERY_PERCENT = 90.0
