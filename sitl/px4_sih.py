@@ -60,13 +60,14 @@ def free_instance(first: int = 0) -> int:
 
 def battery_params(low_battery: bool) -> dict[str, str]:
     """PX4 parameters for the run: PX4's own low-battery failsafe only warns (the agent's
-    switch is what is tested); SIH's battery starts full and drains linearly over
-    SIM_BAT_DRAIN seconds to SIM_BAT_MIN_PCT. With `low_battery` it crosses the agent's
-    threshold (`PX4_LOW_BATTERY_PERCENT`, 90 %) about 68 s after boot, the middle of the
-    paper flight on PX4 (about 100 s with the stop at the sign)."""
+    switch is what is tested); SIH's battery starts full and drains over SIM_BAT_DRAIN
+    seconds of armed time, held at SIM_BAT_MIN_PCT. The low-battery case holds it at
+    `PX4_HELD_PERCENT` (91 %, just above the agent's 90 %) until a `BatteryDrop` lowers the
+    floor midway; then it drains on at 0.29 %/s (measured: 91 % -> 90 % 1-2 s after the
+    drop, then 1 % every 2.6-3.4 s)."""
     p = {"COM_LOW_BAT_ACT": "0"}
     if low_battery:
-        p.update(SIM_BAT_DRAIN="340", SIM_BAT_MIN_PCT="50")
+        p.update(SIM_BAT_DRAIN="340", SIM_BAT_MIN_PCT=f"{PX4_HELD_PERCENT:g}")
     else:
         p.update(SIM_BAT_DRAIN="600", SIM_BAT_MIN_PCT="90")
     return p
@@ -74,11 +75,53 @@ def battery_params(low_battery: bool) -> dict[str, str]:
 
 # SIH's battery cannot start at the scenario's 42 % and cross 30 % slowly: a linear drain from
 # 100 % that crosses 30 % midway is so steep that the agent's energy check (correctly) lands
-# short. The low-battery PX4 case therefore moves the agent's threshold to 90 %, crossed at
-# 0.15 %/s, which leaves the same switch to test with a battery that lasts (with a 200 s
+# short. The low-battery PX4 case therefore moves the agent's threshold to 90 % (with a 200 s
 # drain, 0.25 %/s, the paper flight with its stop landed short: "91 s to the goal, 85 s of
 # battery left").
 PX4_LOW_BATTERY_PERCENT = 90.0
+PX4_HELD_PERCENT = 91.0
+# Where the battery drops, as progress from start to goal. A time after boot put the switch
+# wherever the flight happened to be (PX4's boot, health and take-off times vary by seconds):
+# in the paper scenario it came at the hedge gap, where the low-battery buffer plus PX4's
+# position margin (2 m + 1.5 m each side) leaves 1.4 m of the 8.4 m gap, which the mapping
+# error closed; that flight wandered 230 s, broke R2 by up to 2 m and landed short
+# (2026-12-17, docs/BENCHMARKS.md). The switch through the gap is flown in lockstep.
+PX4_DROP_PROGRESS = 0.5
+
+
+@dataclass
+class BatteryDrop:
+    """Lowers SIH's battery floor (SIM_BAT_MIN_PCT, which PX4 reads on the fly) through the
+    ground-station link (UDP 18570+i) when the true position first passes `progress` of the
+    way from `start_ne_m` to `goal_ne_m`: the battery then crosses the agent's threshold at
+    the same place in every flight."""
+
+    gcs_port: int
+    start_ne_m: tuple[float, float]
+    goal_ne_m: tuple[float, float]
+    progress: float = PX4_DROP_PROGRESS
+    floor_percent: float = 50.0
+    t_s: float | None = None  # time.monotonic() of the drop
+    at_ne_m: tuple[float, float] | None = None
+
+    def progress_of(self, north_m: float, east_m: float) -> float:
+        (sn, se), (gn, ge) = self.start_ne_m, self.goal_ne_m
+        dn, de = gn - sn, ge - se
+        return ((north_m - sn) * dn + (east_m - se) * de) / max(dn * dn + de * de, 1e-9)
+
+    def check(self, s: TruthSample) -> None:
+        if self.t_s is not None or self.progress_of(*s.ned_m[:2]) < self.progress:
+            return
+        from pymavlink import mavutil
+
+        conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{self.gcs_port}", source_system=255)
+        real32 = mavutil.mavlink.MAV_PARAM_TYPE_REAL32
+        try:
+            for _ in range(3):  # UDP: the same value thrice, harmless if PX4 got it once
+                conn.mav.param_set_send(1, 1, b"SIM_BAT_MIN_PCT", self.floor_percent, real32)
+        finally:
+            conn.close()
+        self.t_s, self.at_ne_m = s.t_s, (s.ned_m[0], s.ned_m[1])
 
 
 # Measured on this PX4 SITL build flying the paper scenario (2026-12-16, two flights,
@@ -158,6 +201,7 @@ class TruthTap:
     latest: TruthSample | None = None
     samples: int = 0
     origin: tuple[float, float, float] | None = None  # lat, lon (deg), alt (m)
+    on_sample: Any = None  # called with each TruthSample on the listener thread
     _stop: threading.Event = field(default_factory=threading.Event)
     _thread: threading.Thread | None = None
 
@@ -185,6 +229,8 @@ class TruthTap:
             vel = (m.vx * 0.01, m.vy * 0.01, m.vz * 0.01)
             self.latest = TruthSample(time.monotonic(), (n, e, -(alt - alt0)), vel, yaw)
             self.samples += 1
+            if self.on_sample is not None:
+                self.on_sample(self.latest)
 
     def wait(self, timeout_s: float = 20.0) -> None:
         t_end = time.monotonic() + timeout_s
@@ -263,6 +309,11 @@ def fly_px4(
     )
     px4 = Px4Process(launcher, i, out / "px4", battery_params(low_battery))
     tap = TruthTap(19410 + i)
+    drop = (
+        BatteryDrop(18570 + i, tuple(sc.start_ne_m), tuple(sc.goal_ne_m)) if low_battery else None
+    )
+    if drop is not None:
+        tap.on_sample = drop.check
     try:
         tap.start()
         px4.wait_ready()
@@ -277,6 +328,7 @@ def fly_px4(
                 "launcher": str(launcher),
                 "low_battery_case": low_battery,
                 "agent_low_battery_percent": modes.low_battery_percent,
+                "battery_drop_progress": None if drop is None else drop.progress,
                 "speed_error_fraction": cfg.vehicle.speed_error_fraction,
                 "position_error_m": cfg.vehicle.position_error_m,
                 "truth": "SIH HIL_STATE_QUATERNION",
