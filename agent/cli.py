@@ -227,7 +227,7 @@ def bench_costmap(
 def bench_render(
     json_out: Annotated[bool, typer.Option("--json", help="print JSON")] = False,
 ) -> None:
-    """Simulated camera: render time per 640x480 frame of the paper scene."""
+    """Simulated camera: render time per frame (ray-cast and warp, 352x352 and 640x480)."""
     from bench import render
 
     res = render.run()
@@ -313,9 +313,11 @@ def bench_flight(
 
 from .cli_cmd import cmd_app  # noqa: E402
 from .cli_flight import register  # noqa: E402
+from .cli_perception import perception_app  # noqa: E402
 
 register(app)
 app.add_typer(cmd_app, name="cmd")
+app.add_typer(perception_app, name="perception")
 
 if __name__ == "__main__":  # pragma: no cover
     app()

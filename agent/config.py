@@ -79,6 +79,9 @@ class SegmenterConfig(_Section):
     threads: Annotated[int, Field(ge=1, le=64)] = 2
     dtype: Literal["auto", "fp32", "bf16"] = "auto"  # auto: bf16 where the CPU has it natively
     background_prompt: str | None = None
+    # colour backend: a palette fitted by `safenav perception calibrate` (None: the built-in
+    # palette, the colours of the simulator's flat `warp` renderer)
+    palette: Path | None = None
 
 
 class MapConfig(_Section):
@@ -88,6 +91,10 @@ class MapConfig(_Section):
     origin_east_m: float = -50.0
     decay_per_s: Annotated[float, Field(ge=0)] = 0.0
     unknown_cost_per_m: Annotated[float, Field(ge=0)] = 2.0
+    # labels of objects that stand above the ground, with the height of their centre (a
+    # stop sign's plate on its pole): mapped where the ray through the object's centre meets
+    # that height, not the ground (which would put a 2 m high sign metres too far)
+    raised_labels_m: dict[str, Annotated[float, Field(gt=0, le=50)]] = Field(default_factory=dict)
 
 
 class ModesConfig(_Section):
@@ -246,7 +253,33 @@ def load_config(path: str | Path | None) -> AgentConfig:
         if not p.is_absolute():
             setattr(cfg, name, (base / p).resolve())
     _check_mqtt_files(cfg.mqtt, base, path or "<defaults>", marks)
+    _check_palette(cfg.segmenter, base, path or "<defaults>", marks)
     return cfg
+
+
+def _check_palette(seg: SegmenterConfig, base: Path, path: str | Path, marks: Any) -> None:
+    """Resolve the colour palette against the config's folder and load it once: the agent
+    refuses to start on a missing or malformed palette."""
+    from .perception.calibrate import load_palette
+
+    if seg.palette is None:
+        return
+    if not seg.palette.is_absolute():
+        seg.palette = (base / seg.palette).resolve()
+    if marks is None or not marks.has(("segmenter", "palette")):
+        where: tuple[str | Path, int | None, str] = (
+            "environment",
+            None,
+            f"{ENV_PREFIX}SEGMENTER__PALETTE",
+        )
+    else:
+        where = (path, marks.line(("segmenter", "palette")), "segmenter.palette")
+    if not seg.palette.is_file():
+        raise ConfigError(*where, f"file not found: {seg.palette}")
+    try:
+        load_palette(seg.palette)
+    except ValueError as e:
+        raise ConfigError(*where, f"invalid palette: {e}") from None
 
 
 def _check_mqtt_files(mq: MqttConfig, base: Path, path: str | Path, marks: Any) -> None:

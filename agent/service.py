@@ -48,9 +48,11 @@ def make_segmenter(cfg: AgentConfig) -> Segmenter:
         return ClipSegSegmenter(
             cfg.segmenter.model, threads=cfg.segmenter.threads, dtype=cfg.segmenter.dtype
         )
+    from .perception.calibrate import load_palette
     from .perception.color import ColorSegmenter
 
-    return ColorSegmenter()
+    palette = load_palette(cfg.segmenter.palette) if cfg.segmenter.palette else None
+    return ColorSegmenter(palette)
 
 
 def record_dir_for(cfg: AgentConfig, out: Path | None) -> Path:

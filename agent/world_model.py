@@ -18,9 +18,12 @@ from .mapping.camera_model import Intrinsics, Mount, Pose
 from .mapping.costmap import CostParams, build_costmap, update_costmap
 from .mapping.grid import GridSpec, Window
 from .mapping.projection import project_frame
+from .mapping.raised import find_raised, raised_observation, seen_at_height
 from .mapping.semantic import SemanticGrid
 from .mapping.view import BeliefView
 from .rules import ModeRules, RuleSet
+
+RAISED_RADIUS_M = 0.4  # the disc a raised object is mapped as (a stop sign's plate)
 
 
 def camera_model(cfg: CameraConfig) -> tuple[Intrinsics, Mount]:
@@ -50,9 +53,21 @@ class WorldModel:
             cfg.map.size_m, cfg.map.resolution_m, cfg.map.origin_north_m, cfg.map.origin_east_m
         )
         self.sgrid = SemanticGrid(self.grid, self.labels, cfg.map.decay_per_s)
+        self.raised_grids = {
+            k: SemanticGrid(self.grid, (self.labels[k],), cfg.map.decay_per_s)
+            for k in self._raised_labels()
+        }
         self.intr, self.mount = camera_model(cfg.camera)
         self.frames = 0
         self.set_mode(mode)
+
+    def _raised_labels(self) -> dict[int, float]:
+        """Label index -> height of the raised labels this agent maps."""
+        return {
+            self.labels.index(lab): h
+            for lab, h in self.cfg.map.raised_labels_m.items()
+            if lab in self.labels
+        }
 
     def params_for(self, mode: ModeRules) -> CostParams:
         p = CostParams.from_mode(
@@ -71,10 +86,23 @@ class WorldModel:
 
     def observe(self, probs: np.ndarray, pose: Pose, t_s: float) -> Window:
         """Fuse one segmented frame taken at `pose`; returns the cells whose cost changed."""
+        raised = self._raised_labels()
+        found = {
+            k: find_raised(probs[..., k], h, self.intr, self.mount, pose) for k, h in raised.items()
+        }
+        if raised:
+            probs = probs.copy()
+            probs[..., list(raised)] = 0.0  # the ground itself is none of them
         obs = project_frame(probs, self.intr, self.mount, pose, self.grid)
         win = self.sgrid.update(obs, t_s)
         if win.empty:
             return win
+        for k, objs in found.items():
+            # the raised label's own fusion, then its belief into the main grid's channel
+            seen = seen_at_height(self.intr, self.mount, pose, raised[k], self.grid, win)
+            rgrid = self.raised_grids[k]
+            rgrid.update(raised_observation(win, objs, self.grid, RAISED_RADIUS_M, seen), t_s)
+            self.sgrid.probs[win.slices][..., k] = rgrid.probs[win.slices][..., 0]
         self.cmap, dirty = update_costmap(self.cmap, self.sgrid.probs, self.sgrid.known, win)
         self.view = BeliefView(self.cmap, self.sgrid.snapshot())
         self.frames += 1

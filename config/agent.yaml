@@ -34,8 +34,12 @@ segmenter:
   model: CIDAS/clipseg-rd64-refined   # hub id or local folder for clipseg
   threads: 2
   dtype: auto           # auto (bf16 where the CPU computes it natively), fp32 or bf16
+  # colour backend: the palette fitted by `safenav perception calibrate` from labelled frames
+  # of the simulator's renderer (python -m sitl frames); calibrate your own for a real camera
+  palette: palettes/raycast.yaml
 
 map:
+  raised_labels_m: {stop_sign: 2.0}   # objects above the ground: height of their centre
   size_m: 100
   resolution_m: 0.25
   origin_north_m: -50

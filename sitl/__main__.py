@@ -1,4 +1,5 @@
-"""`python -m sitl vehicle|run|camera`: the simulated PX4 vehicle (UDP, as PX4 SITL), its camera."""
+"""`python -m sitl vehicle|run|camera|lockstep|frames`: the simulated PX4 vehicle (UDP, as
+PX4 SITL), its camera, lockstep flights, labelled frames."""
 
 from __future__ import annotations
 
@@ -69,6 +70,21 @@ def _camera(
     return server
 
 
+def _run_frames(args: argparse.Namespace) -> None:
+    from pathlib import Path
+
+    from agent.config import load_config
+    from agent.evaluation.campaign import parse_seeds
+
+    from .frames import write_frames
+    from .scenario import load_scenario, scenario_path
+
+    sc = load_scenario(scenario_path(args.scenario))
+    cfg = load_config(args.config)
+    n = write_frames(sc, cfg.camera, parse_seeds(args.seeds), args.per_seed, Path(args.out))
+    print(f"{n} labelled frames in {args.out} (frames/, labels/, labels/names.txt)")
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(prog="python -m sitl", description=__doc__)
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -91,6 +107,12 @@ def main(argv: list[str] | None = None) -> None:
         action="store_true",
         help="plan and screen the route on the scene's true map first",
     )
+    fr = sub.add_parser("frames", help="labelled frames of the ray-cast renderer")
+    fr.add_argument("--scenario", default="paper")
+    fr.add_argument("--config", default="config/agent.yaml", help="the agent's camera settings")
+    fr.add_argument("--seeds", default="1000-1019", help="scene seeds, e.g. 1000-1019")
+    fr.add_argument("--per-seed", type=int, default=6)
+    fr.add_argument("--out", required=True)
     run = sub.add_parser("run", help="simulated vehicle and camera for `safenav run`")
     run.add_argument("--scenario", default="paper")
     run.add_argument("--config", default="config/agent.yaml")
@@ -139,6 +161,9 @@ def main(argv: list[str] | None = None) -> None:
         return
     if args.cmd == "lockstep":
         _run_lockstep(args)
+        return
+    if args.cmd == "frames":
+        _run_frames(args)
         return
     faults = []
     for f in args.fault:

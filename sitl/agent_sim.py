@@ -8,6 +8,7 @@ This is what `safenav sim` runs; the flight record it writes is the T&E input.
 from __future__ import annotations
 
 import asyncio
+import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -17,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from agent.config import AgentConfig
+from agent.evaluation.perception import SegmentationScore, map_accuracy
 from agent.mapping.camera_model import Pose
 from agent.perception.segmenter import Segmenter
 from agent.rules import RuleSet
@@ -28,7 +30,8 @@ from .inproc import InProcessVehicle
 from .lockstep import run_lockstep
 from .lockstep_flight import vehicle_params
 from .px4 import SimPX4
-from .scenario import Scenario
+from .raycast import RAY_LABELS
+from .scenario import LABELS, Scenario
 from .world import Scene, TruthView
 
 
@@ -44,6 +47,69 @@ class SimFrameFeed:
         if img is None:
             return None
         return asyncio.get_running_loop().time(), img
+
+
+class ScoredSegmenter:
+    """The agent's segmenter, scored on every frame the ray-cast camera rendered against
+    that frame's truth labels (per-label IoU over the flight)."""
+
+    def __init__(self, inner: Segmenter, camera: SimCamera) -> None:
+        self.inner = inner
+        self.name = inner.name
+        self.camera = camera
+        self.score: SegmentationScore | None = None
+
+    def segment(self, image: np.ndarray, labels: tuple[str, ...]) -> np.ndarray:
+        probs = self.inner.segment(image, labels)
+        truth = self.camera.truth_of(image)
+        if truth is not None:
+            if self.score is None or self.score.labels != tuple(labels):
+                self.score = SegmentationScore(tuple(labels))
+            self.score.add(probs, truth, RAY_LABELS)
+        return probs
+
+
+def perception_accuracy(
+    agent: Agent, scene: Scene, seg: ScoredSegmenter, rules: RuleSet
+) -> dict[str, Any]:
+    """What `perception.json` holds: the segmenter, its per-label IoU against the rendered
+    truth, and the final fused map against the scene's true map."""
+    world = agent.world
+    grid = world.sgrid
+    belief = np.where(grid.known, grid.probs.argmax(axis=2), -1)
+    truth, dist = scene.truth_on(world.grid)
+    res = world.grid.resolution_m
+    trees = [
+        (
+            (t.north_m - world.grid.origin_n_m) / res - 0.5,
+            (t.east_m - world.grid.origin_e_m) / res - 0.5,
+            t.radius_m / res,
+        )
+        for t in scene.trees
+    ]
+    clearance = world.mode.clearance_m  # the final mode's rule, as its cost map holds it
+    score = seg.score
+    return {
+        "segmenter": seg.name,
+        "renderer": scene.scenario.camera.renderer,
+        "segmentation": None if score is None else {"frames": score.frames, "iou": score.iou()},
+        "map": {
+            "clearance_m": clearance,
+            **map_accuracy(
+                belief,
+                grid.known,
+                world.labels,
+                truth,
+                LABELS,
+                tuple(rules.obstacle_labels),
+                dist,
+                clearance,
+                res,
+                world.cmap.lethal,
+                trees,
+            ),
+        },
+    }
 
 
 class CrashingSegmenter:
@@ -137,7 +203,8 @@ async def fly_agent(
     crashes = [
         (f.start_s, f.start_s + f.duration_s) for f in sc.faults if f.kind == "perception_crash"
     ]
-    seg: Segmenter = segmenter or make_segmenter(cfg)
+    scored = ScoredSegmenter(segmenter or make_segmenter(cfg), camera)
+    seg: Segmenter = scored
     if crashes:
         seg = CrashingSegmenter(seg, crashes)
     agent = Agent(
@@ -157,6 +224,9 @@ async def fly_agent(
         setup(agent, veh)
     async with agent:
         outcome = await agent.run()  # the mission waits until PX4 has landed and disarmed
+    if record_dir is not None:
+        acc = perception_accuracy(agent, scene, scored, rules)
+        (record_dir / "perception.json").write_text(json.dumps(acc, indent=2))
     return outcome, agent
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from collections.abc import Callable
 
 import numpy as np
@@ -14,6 +15,8 @@ from agent.config import CameraConfig
 from agent.mapping.camera_model import Pose
 from agent.world_model import camera_model
 
+from .optics import Lens
+from .raycast import RaycastRenderer, RenderOptions
 from .render import render
 from .world import Scene
 
@@ -40,6 +43,10 @@ class SimCamera:
         ]
         self.rng = np.random.default_rng(seed)
         self.frames = self.dropped = 0
+        self.raycast = _raycaster(scene, cfg, seed) if cam.renderer == "raycast" else None
+        self.last_labels: np.ndarray | None = None  # raycast: the truth labels of the frame
+        self.last_image: np.ndarray | None = None
+        self._last: tuple[float, Pose] | None = None
 
     def next_frame(self) -> np.ndarray | None:
         """The next image, or None for a dropout (scheduled, random, or no pose yet)."""
@@ -54,6 +61,12 @@ class SimCamera:
             self.dropped += 1
             return None
         self.frames += 1
+        if self.raycast is not None:
+            img, labels = self.raycast.render(
+                p.north_m, p.east_m, p.down_m, p.yaw_rad, self._velocity(t, p)
+            )
+            self.last_image, self.last_labels = img, labels
+            return img
         return render(
             self.scene.appearance,
             self.scene.spec,
@@ -64,6 +77,51 @@ class SimCamera:
             self.blur,
             self.rng,
         )
+
+    def truth_of(self, image: np.ndarray) -> np.ndarray | None:
+        """The truth labels of `image` if it is the last frame this camera rendered."""
+        img, labels = self.last_image, self.last_labels
+        return labels if img is not None and image is img else None
+
+    def _velocity(self, t: float | None, p: Pose) -> tuple[float, float, float]:
+        """The camera's velocity from the last two poses (for motion blur)."""
+        t = time.monotonic() if t is None else t
+        last, self._last = self._last, (t, p)
+        if last is None or t - last[0] <= 1e-6:
+            return (0.0, 0.0, 0.0)
+        dt = t - last[0]
+        q = last[1]
+        return (
+            (p.north_m - q.north_m) / dt,
+            (p.east_m - q.east_m) / dt,
+            (p.down_m - q.down_m) / dt,
+        )
+
+
+def _raycaster(scene: Scene, cfg: CameraConfig, seed: int) -> RaycastRenderer:
+    """The independent renderer for the agent's camera settings (size, focal lengths,
+    principal point, pitch and mount; the lens distortion is the scenario's)."""
+    cam = scene.scenario.camera
+    lens = Lens(
+        cfg.width_px,
+        cfg.height_px,
+        cfg.fx_px,
+        cfg.fy_px,
+        cfg.cx_px if cfg.cx_px is not None else cfg.width_px / 2,
+        cfg.cy_px if cfg.cy_px is not None else cfg.height_px / 2,
+        cam.lens_k1,
+        cam.lens_k2,
+    )
+    opts = RenderOptions(
+        tree_height_factor=cam.tree_height_factor,
+        sign_height_m=cam.sign_height_m,
+        k1=cam.lens_k1,
+        k2=cam.lens_k2,
+        motion_blur_s=cam.motion_blur_s,
+        noise_std=cam.noise_std,
+    )
+    offset = (cfg.forward_m, cfg.right_m, cfg.down_m)
+    return RaycastRenderer(scene, lens, cfg.pitch_deg, offset, opts, seed)
 
 
 class MavlinkPose:

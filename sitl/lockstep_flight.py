@@ -23,12 +23,12 @@ from agent.config import AgentConfig
 from agent.control import Shield, ShieldLimits
 from agent.mapping.camera_model import Pose
 from agent.mapping.costmap import CostMap
-from agent.perception.color import ColorSegmenter
 from agent.pilot import Pilot, PilotConfig
 from agent.planning.route import RouteSettings, plan_route
 from agent.planning.screening import ScreeningResult
 from agent.planning.trajectory import parameterise
 from agent.rules import RuleSet
+from agent.service import make_segmenter
 from agent.signals import SignalDeriver
 from agent.stl import robustness
 from agent.world_model import WorldModel
@@ -165,7 +165,7 @@ async def _fly(
 
     camera = SimCamera(scene, cfg.camera, pose, lambda: sim.t_s, seed=seed)
     world = WorldModel(cfg, rules, "normal")
-    seg = ColorSegmenter()
+    seg = make_segmenter(cfg)
     clock = LoopClock()
     shield = Shield(ShieldLimits(world.mode.speed_limit_kph))
     pilot = Pilot(veh, clock, shield, PilotConfig())

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import math
 import os
 import signal
@@ -360,16 +361,17 @@ async def _fly(
     from agent.service import make_segmenter
     from agent.vehicle import MavsdkVehicle
 
-    from .agent_sim import SimFrameFeed
+    from .agent_sim import ScoredSegmenter, SimFrameFeed, perception_accuracy
 
     vehicle = MavsdkVehicle(cfg.vehicle.connection_url, connect_timeout_s=60)
     await vehicle.connect()
+    scored = ScoredSegmenter(make_segmenter(cfg), camera)
     agent = Agent(
         cfg,
         rules,
         vehicle,
         SimFrameFeed(camera),
-        make_segmenter(cfg),
+        scored,
         sc.goal_ne_m,
         record_dir=out,
         options=RuntimeOptions(offload=True),
@@ -384,3 +386,9 @@ async def _fly(
             agent.outcome.reason = "stopped"
             await agent.pilot.safe_hold("stopped")
             return agent.outcome
+        finally:
+            try:
+                acc = perception_accuracy(agent, scene, scored, rules)
+                (out / "perception.json").write_text(json.dumps(acc, indent=2))
+            except Exception as e:  # the accuracy is a report; it must not mask the flight's end
+                print(f"perception accuracy not written: {type(e).__name__}: {e}")

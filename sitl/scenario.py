@@ -107,6 +107,16 @@ class Camera(_Strict):
     noise_std: Annotated[float, Field(ge=0)] = 3.0
     blur_px: Annotated[float, Field(ge=0)] = 0.0
     dropout_probability: Annotated[float, Field(ge=0, le=1)] = 0.0
+    # raycast: the independent renderer (`sitl.raycast`: its own camera, materials, sun, tree
+    # domes with height, stop signs on poles); warp: the flat top-down raster warped with the
+    # agent's own camera model and painted in the agent's palette (fast, but it validates the
+    # agent against itself: for unit tests and comparison only)
+    renderer: Literal["raycast", "warp"] = "raycast"
+    lens_k1: float = 0.0  # raycast: radial distortion
+    lens_k2: float = 0.0
+    motion_blur_s: Annotated[float, Field(ge=0, le=0.2)] = 0.0  # raycast: exposure time
+    tree_height_factor: Annotated[float, Field(gt=0, le=20)] = 1.5  # raycast: dome height / radius
+    sign_height_m: Annotated[float, Field(gt=0, le=5)] = 2.0  # raycast: plate centre
 
 
 class Scenario(_Strict):

@@ -46,6 +46,7 @@ class Scene:
         self.trees += self._random_trees(rng)
         self.stop_signs = [(s.ne_m[0], s.ne_m[1]) for s in sc.stop_signs]
         ground = self.labels.copy()  # the ground under the crowns, for shadows
+        self.ground_labels = ground  # the terrain alone (the ray-cast renderer's ground)
         for t in self.trees:
             self.labels[np.hypot(self._north - t.north_m, self._east - t.east_m) < t.radius_m] = 2
         for n, e in self.stop_signs:
@@ -150,6 +151,25 @@ class Scene:
             j = min(max(j, 0), self.spec.cols - 1)
             d = min(d, float(self._water_dist[i, j]))
         return max(0.0, d)
+
+    def truth_on(self, spec: GridSpec) -> tuple[np.ndarray, np.ndarray]:
+        """The true label index (into LABELS; -1 outside the world) and the true distance
+        to the nearest obstacle edge at each cell centre of another grid (the agent's)."""
+        ii, jj = np.mgrid[0 : spec.rows, 0 : spec.cols]
+        north = spec.origin_n_m + (ii + 0.5) * spec.resolution_m
+        east = spec.origin_e_m + (jj + 0.5) * spec.resolution_m
+        r = self.spec.resolution_m
+        si = np.floor((north - self.spec.origin_n_m) / r).astype(int)
+        sj = np.floor((east - self.spec.origin_e_m) / r).astype(int)
+        inside = (si >= 0) & (si < self.spec.rows) & (sj >= 0) & (sj < self.spec.cols)
+        ci, cj = np.clip(si, 0, self.spec.rows - 1), np.clip(sj, 0, self.spec.cols - 1)
+        labels = np.where(inside, self.labels[ci, cj].astype(int), -1)
+        dist = np.full(spec.shape, np.inf)
+        for t in self.trees:
+            dist = np.minimum(dist, np.hypot(north - t.north_m, east - t.east_m) - t.radius_m)
+        if self._water_dist is not None:
+            dist = np.minimum(dist, np.where(inside, self._water_dist[ci, cj], np.inf))
+        return labels, np.maximum(dist, 0.0)
 
     def stop_sign_distance_m(self, north_m: float, east_m: float) -> float:
         return min(

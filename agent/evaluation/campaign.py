@@ -285,9 +285,37 @@ def aggregate_results(results: Iterable[dict[str, Any]]) -> dict[str, Any]:
             "mode_switch_latency_s_median": float(np.median(lat)) if lat else None,
             "mode_switch_applied_s_max": max(applied) if applied else None,
             "duration_s_mean": float(np.mean([r["duration_s"] for r in runs])),
+            **perception_means(runs),
             "rules": table,
         }
     return out
+
+
+def _mean(xs: list[float | None]) -> float | None:
+    v = [x for x in xs if x is not None]
+    return float(np.mean(v)) if v else None
+
+
+def perception_means(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Segmentation and map accuracy over the trials that measured it (`perception` in
+    their summaries): per-label IoU means, the map's tree position error and its false-free
+    cells in the true buffer."""
+    per = [r["perception"] for r in runs if r.get("perception")]
+    if not per:
+        return {"segmenter": None}
+    seg = [p["segmentation"]["iou"] for p in per if p.get("segmentation")]
+    maps = [p["map"] for p in per if p.get("map")]
+    labels = sorted({k for d in seg for k in d} | {k for m in maps for k in m["iou"]})
+    return {
+        "segmenter": per[0].get("segmenter"),
+        "segmentation_iou_mean": {k: _mean([d.get(k) for d in seg]) for k in labels},
+        "map_iou_mean": {k: _mean([m["iou"].get(k) for m in maps]) for k in labels},
+        "map_obstacle_error_m_mean": _mean([m.get("obstacle_error_m_mean") for m in maps]),
+        "map_trees_missed": sum(int(m.get("trees_missed", 0)) for m in maps),
+        "map_false_free_in_buffer_share_mean": _mean(
+            [m.get("false_free_in_buffer_share") for m in maps]
+        ),
+    }
 
 
 def write_comparison(agg: dict[str, Any], out: Path) -> list[Path]:
@@ -316,6 +344,7 @@ def write_comparison(agg: dict[str, Any], out: Path) -> list[Path]:
     ):
         vals = [agg[lab][row] for lab in labels]
         lines.append(f"| {row} | " + " | ".join(_cell(v) for v in vals) + " |")
+    lines += perception_rows(agg, labels)
     lines += [
         "",
         "Per rule and mode: mean robustness / worst / violation frequency [95 % CI] / "
@@ -390,6 +419,34 @@ def write_comparison(agg: dict[str, Any], out: Path) -> list[Path]:
     lines += [""] + [f"![{f.stem}]({f.name})" for f in figs]
     (out / "comparison.md").write_text("\n".join(lines) + "\n")
     return figs
+
+
+def perception_rows(agg: dict[str, Any], labels: list[str]) -> list[str]:
+    """The comparison table's perception rows (segmenter named), where measured."""
+    if not any(agg[lab].get("segmenter") for lab in labels):
+        return []
+
+    def ious(d: dict[str, Any] | None) -> str:
+        if not d:
+            return "-"
+        return ", ".join(f"{k} {_cell(v)}" for k, v in d.items() if v is not None)
+
+    rows = [
+        "| segmenter | " + " | ".join(str(agg[lab].get("segmenter")) for lab in labels) + " |",
+        "| segmentation IoU (mean over trials) | "
+        + " | ".join(ious(agg[lab].get("segmentation_iou_mean")) for lab in labels)
+        + " |",
+        "| fused map IoU (mean over trials) | "
+        + " | ".join(ious(agg[lab].get("map_iou_mean")) for lab in labels)
+        + " |",
+    ]
+    for key in (
+        "map_obstacle_error_m_mean",
+        "map_trees_missed",
+        "map_false_free_in_buffer_share_mean",
+    ):
+        rows.append(f"| {key} | " + " | ".join(_cell(agg[lab].get(key)) for lab in labels) + " |")
+    return rows
 
 
 def write_fault_table(agg: dict[str, Any], out: Path) -> Path:

@@ -151,6 +151,8 @@ class Record:
     meta: dict[str, Any]
     costmaps: list[Path] = field(default_factory=list)
     truncated: bool = False  # the last row or line was cut (the writer did not close)
+    # perception accuracy against the simulator's truth (perception.json, simulated runs)
+    perception: dict[str, Any] | None = None
 
     def events_of(self, kind: str) -> list[dict[str, Any]]:
         return [e for e in self.events if e.get("kind") == kind]
@@ -220,4 +222,15 @@ def load_record(path: str | Path) -> Record:
         head.get("meta", {}),
         sorted((root / "costmaps").glob("*.npz")),
         truncated or cut_e or cut_p,
+        _read_perception(root / "perception.json"),
     )
+
+
+def _read_perception(p: Path) -> dict[str, Any] | None:
+    if not p.exists():
+        return None
+    try:
+        data = json.loads(p.read_text())
+    except json.JSONDecodeError as e:
+        raise RecordError(f"{p}: not JSON: {e}") from None
+    return data if isinstance(data, dict) else None

@@ -60,6 +60,7 @@ def summary(rec: Record, metrics: RunMetrics) -> dict[str, Any]:
             "belief_error": metrics.belief_error,
             "samples": len(rec),
             "record_truncated": rec.truncated,
+            "perception": rec.perception,
             "meta": {k: rec.meta.get(k) for k in ("scenario", "seed", "vehicle_id")},
         }
     )
@@ -345,6 +346,36 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
+def _ious(iou: dict[str, Any]) -> str:
+    return ", ".join(f"{k} {'n/a' if v is None else f'{v:.2f}'}" for k, v in iou.items())
+
+
+def perception_lines(p: dict[str, Any] | None) -> list[str]:
+    """Segmentation and map accuracy against the simulator's truth, when measured."""
+    if not p:
+        return []
+    out = []
+    seg = p.get("segmentation")
+    if seg:
+        out.append(
+            f"- segmentation ({p.get('segmenter')}, {seg['frames']} frames of the "
+            f"{p.get('renderer')} renderer), IoU: {_ious(seg['iou'])}"
+        )
+    mp = p.get("map")
+    if mp:
+        err = mp.get("obstacle_error_m_mean")
+        share = mp.get("false_free_in_buffer_share")
+        out.append(
+            f"- fused map vs the true map, IoU over seen cells: {_ious(mp['iou'])}; trees "
+            f"seen {mp['trees_seen']}, missed {mp['trees_missed']}, position error mean "
+            f"{'n/a' if err is None else f'{err:.2f} m'}; cells within the final mode's "
+            f"{mp['clearance_m']:g} m of a true obstacle that its cost map lets a route "
+            f"cross: {mp['false_free_in_buffer']}"
+            f" ({'n/a' if share is None else f'{100 * share:.1f} %'})"
+        )
+    return out
+
+
 def markdown(rec: Record, metrics: RunMetrics, figures: list[Path]) -> str:
     m = metrics
     lines = [
@@ -369,6 +400,7 @@ def markdown(rec: Record, metrics: RunMetrics, figures: list[Path]) -> str:
     if m.belief_error:
         errs = ", ".join(f"{k} {v:.3f}" for k, v in m.belief_error.items())
         lines.append(f"- believed vs true: {errs}")
+    lines += perception_lines(rec.perception)
     # `worst` (the worst moment) equals the robustness of a G[0,inf] rule: shown once
     worst_col = any(
         not (r.worst == r.robustness or (math.isnan(r.worst) and math.isnan(r.robustness)))

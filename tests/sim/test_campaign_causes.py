@@ -18,8 +18,33 @@ from agent.mission import energy
 from agent.pilot import Pilot
 
 
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _warp_world(tmp_path: Path) -> tuple[str, str]:
+    """The `open` scenario in the world those trials were flown in: the flat `warp` renderer
+    (flat stop signs, the built-in palette; before the independent renderer), so each trial
+    is the campaign's trial that showed the cause. The causes are in control and energy
+    logic, not in perception; the ray-cast world gives other trials."""
+    import yaml
+
+    sc = yaml.safe_load((ROOT / "config" / "scenarios" / "open.yaml").read_text())
+    sc["camera"] = {**sc.get("camera", {}), "renderer": "warp"}
+    scen = tmp_path / "open-warp.yaml"
+    scen.write_text(yaml.safe_dump(sc))
+    cfg = yaml.safe_load((ROOT / "config" / "agent.yaml").read_text())
+    cfg["rules_file"] = str(ROOT / "config" / "rules.yaml")
+    cfg["output_dir"] = str(tmp_path / "out")
+    cfg["segmenter"].pop("palette", None)
+    cfg["map"]["raised_labels_m"] = {}
+    conf = tmp_path / "agent-warp.yaml"
+    conf.write_text(yaml.safe_dump(cfg))
+    return str(scen), str(conf)
+
+
 def _trial(tmp_path: Path, seed: int) -> tuple[dict[str, Any], Any]:
-    t = Trial("open", "config/agent.yaml", "agent", seed, str(tmp_path))
+    scen, conf = _warp_world(tmp_path)
+    t = Trial(scen, conf, "agent", seed, str(tmp_path))
     summ = run_trial(t)
     return summ, load_record(t.dir)
 

@@ -1,0 +1,122 @@
+"""Objects that stand above the ground (a stop sign's plate on its pole): found as blobs of
+their label in the frame, placed where the ray through each blob's centre meets the
+object's known height, and fused as discs of that label in a grid of their own. Projected
+onto the ground like the terrain, a plate 2 m up seen from 5 m would land 1.7x its distance
+away and move as the vehicle moves."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import cv2
+import numpy as np
+
+from .camera_model import Intrinsics, Mount, Pose, ground_to_image, image_to_ground
+from .grid import GridSpec, Window
+from .projection import Observation
+
+MIN_BLOB_PX = 12
+CUT_BLOB_SLACK_M = 1.5  # around a blob cut by the border: no evidence either way
+PRESENT = 0.5
+
+
+@dataclasses.dataclass(frozen=True)
+class Raised:
+    north_m: float
+    east_m: float
+    probability: float
+    whole: bool = True  # False: cut by the image border, its place only roughly known
+
+
+def find_raised(
+    prob: np.ndarray,
+    height_m: float,
+    intr: Intrinsics,
+    mount: Mount,
+    pose: Pose,
+    min_px: int = MIN_BLOB_PX,
+) -> list[Raised]:
+    """Each blob of `prob` (H, W) >= 0.5 placed at `height_m`. A blob cut by the image
+    border has a biased centre: it comes back with `whole=False`, to be left for a later
+    frame (and not taken as evidence that nothing is there)."""
+    mask = (prob >= PRESENT).astype(np.uint8)
+    n, lab, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    h, w = prob.shape
+    out: list[Raised] = []
+    raised_pose = dataclasses.replace(pose, down_m=pose.down_m + height_m)
+    if -raised_pose.down_m <= 0.1:
+        return out  # the camera is not above that height
+    for k in range(1, n):
+        x, y, bw, bh, area = stats[k]
+        if area < min_px:
+            continue
+        whole = not (x == 0 or y == 0 or x + bw >= w or y + bh >= h)
+        ne = image_to_ground(intr, mount, raised_pose, centroids[k][None, :])[0]
+        if np.isfinite(ne).all():
+            p = float(prob[lab == k].mean())
+            out.append(Raised(float(ne[0]), float(ne[1]), p, whole))
+    return out
+
+
+def seen_at_height(
+    intr: Intrinsics,
+    mount: Mount,
+    pose: Pose,
+    height_m: float,
+    grid: GridSpec,
+    win: Window,
+    margin_px: int = 2,
+) -> np.ndarray:
+    """(h, w) bool over the window: cells whose point `height_m` above the ground the frame
+    shows whole (inside the image by `margin_px`, in front of the camera): where an object of
+    that height would have been seen, so seeing none there is evidence there is none."""
+    raised_pose = dataclasses.replace(pose, down_m=pose.down_m + height_m)
+    if win.empty or -raised_pose.down_m <= 0.1:
+        return np.zeros((max(win.i1 - win.i0, 0), max(win.j1 - win.j0, 0)), bool)
+    G = grid.cell_to_world() @ np.array([[1.0, 0, win.j0], [0, 1.0, win.i0], [0, 0, 1.0]])
+    M = ground_to_image(intr, mount, raised_pose) @ G
+    jj, ii = np.meshgrid(
+        np.arange(win.j1 - win.j0, dtype=np.float64), np.arange(win.i1 - win.i0, dtype=np.float64)
+    )
+    uvw = np.einsum("ab,bhw->ahw", M, np.stack([jj, ii, np.ones_like(jj)]))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u, v = uvw[0] / uvw[2], uvw[1] / uvw[2]
+    m = margin_px
+    return np.asarray(
+        (uvw[2] > 1e-6)
+        & (u >= m)
+        & (u <= intr.width_px - 1 - m)
+        & (v >= m)
+        & (v <= intr.height_px - 1 - m)
+    )
+
+
+def raised_observation(
+    win: Window,
+    found: list[Raised],
+    grid: GridSpec,
+    radius_m: float,
+    seen: np.ndarray,
+) -> Observation:
+    """The frame's evidence about one raised label over `win`, for a grid of its own (its
+    own weights: the ground under a sign says nothing about the sign): the found objects'
+    probabilities on a disc of `radius_m` each; 0 where the frame would have shown such an
+    object (`seen`) and none was found; no evidence elsewhere, nor within
+    `CUT_BLOB_SLACK_M` of a blob cut by the image border."""
+    h, w = max(win.i1 - win.i0, 0), max(win.j1 - win.j0, 0)
+    probs = np.zeros((h, w, 1), np.float32)
+    valid = seen.copy()
+    if win.empty:
+        return Observation(win, probs, valid)
+    ii, jj = np.mgrid[win.i0 : win.i1, win.j0 : win.j1]
+    north = grid.origin_n_m + (ii + 0.5) * grid.resolution_m
+    east = grid.origin_e_m + (jj + 0.5) * grid.resolution_m
+    for f in found:
+        if not f.whole:
+            valid &= np.hypot(north - f.north_m, east - f.east_m) > CUT_BLOB_SLACK_M
+    for f in found:
+        if f.whole:
+            disc = np.hypot(north - f.north_m, east - f.east_m) <= radius_m
+            probs[disc, 0] = f.probability
+            valid |= disc
+    return Observation(win, probs, valid)

@@ -1,0 +1,142 @@
+"""Colour-segmenter calibration from labelled frames: the fit recovers the colours it was
+shown (robust to a minority of other pixels), the committed palette is what a fresh fit of
+the simulator's frames gives (not stale, not copied from the renderer), bad palette files
+and configs are refused with the file and field named."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from agent.cli import app
+from agent.config import ConfigError, load_config
+from agent.evaluation.perception import SegmentationScore
+from agent.perception.calibrate import (
+    PaletteError,
+    calibrate,
+    fit_palette,
+    load_palette,
+    write_palette,
+)
+from agent.perception.color import ColorSegmenter
+from sitl.frames import labelled_frames, write_frames
+from sitl.raycast import RAY_LABELS
+from sitl.scenario import load_scenario, scenario_path
+
+ROOT = Path(__file__).resolve().parents[2]
+COMMITTED = ROOT / "config" / "palettes" / "raycast.yaml"
+FITTED = ("grass", "sidewalk", "tree", "water", "stop_sign")
+
+
+def _hsv(bgr: tuple[int, int, int]) -> np.ndarray:
+    return cv2.cvtColor(np.array([[bgr]], np.uint8), cv2.COLOR_BGR2HSV)[0, 0].astype(float)
+
+
+def _frames(outlier_share: float) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Left half green (label 0), right half grey (label 1); a share of the green pixels
+    is white (a rim, a specular spot) but still labelled 0."""
+    g = np.random.default_rng(4)
+    img = np.zeros((64, 64, 3), np.uint8)
+    img[:, :32] = (40, 140, 70)
+    img[:, 32:] = (150, 150, 150)
+    lab = np.zeros((64, 64), np.uint8)
+    lab[:, 32:] = 1
+    white = g.random((64, 32)) < outlier_share
+    img[:, :32][white] = (240, 240, 240)
+    noisy = np.clip(img + g.normal(0, 3, img.shape), 0, 255).astype(np.uint8)
+    return [noisy], [lab]
+
+
+def test_the_fit_recovers_the_colours_despite_a_minority_of_other_pixels() -> None:
+    fits = fit_palette(*_frames(0.25), ["green", "grey"])
+    green = _hsv(fits["green"].colour.bgr)
+    truth = _hsv((40, 140, 70))
+    assert abs(green[0] - truth[0]) <= 2 and abs(green[1] - truth[1]) <= 8
+    assert abs(green[2] - truth[2]) <= 8
+    assert fits["grey"].colour.hue_spread == 90.0  # unsaturated: hue ignored
+    assert fits["green"].colour.hue_spread < 20
+
+
+def test_a_wanted_label_never_seen_is_an_error_and_unseen_ones_are_skipped() -> None:
+    imgs, labs = _frames(0.0)
+    with pytest.raises(ValueError, match="'water': 0 pixels"):
+        fit_palette(imgs, labs, ["green", "grey", "water"], wanted=["green", "water"])
+    assert set(fit_palette(imgs, labs, ["green", "grey", "water"])) == {"green", "grey"}
+
+
+def test_calibrated_palette_beats_the_built_in_one_on_held_out_frames(tmp_path: Path) -> None:
+    sc = load_scenario(scenario_path("paper"))
+    cfg = load_config(ROOT / "config" / "agent.yaml")
+    train = list(labelled_frames(sc, cfg.camera, range(1000, 1004), 5))
+    cal = calibrate([f for f, _ in train], [lab for _, lab in train], RAY_LABELS, FITTED)
+    write_palette(tmp_path / "p.yaml", cal, "test")
+    fitted = ColorSegmenter(load_palette(tmp_path / "p.yaml"))
+    built_in = ColorSegmenter()
+    scores = {"fitted": SegmentationScore(FITTED), "built_in": SegmentationScore(FITTED)}
+    for img, lab in labelled_frames(sc, cfg.camera, range(3000, 3003), 4):  # unseen scenes
+        scores["fitted"].add(fitted.segment(img, FITTED), lab, RAY_LABELS)
+        scores["built_in"].add(built_in.segment(img, FITTED), lab, RAY_LABELS)
+    fit_iou, base_iou = scores["fitted"].iou(), scores["built_in"].iou()
+    mean = {k: np.mean([v for v in s.iou().values() if v is not None]) for k, s in scores.items()}
+    assert mean["fitted"] > mean["built_in"] + 0.05, (fit_iou, base_iou)
+    assert fit_iou["grass"] is not None and fit_iou["grass"] > 0.8
+    assert fit_iou["stop_sign"] is not None and fit_iou["stop_sign"] > 0.4
+
+
+def test_the_committed_palette_is_the_fit_of_the_simulator_frames(tmp_path: Path) -> None:
+    """The README's calibration commands, re-run: the same palette comes out (a renderer
+    change without re-calibration fails here)."""
+    sc = load_scenario(scenario_path("paper"))
+    cfg = load_config(ROOT / "config" / "agent.yaml")
+    frames = list(labelled_frames(sc, cfg.camera, range(1000, 1020), 6))
+    cal = calibrate([f for f, _ in frames], [lab for _, lab in frames], RAY_LABELS, FITTED)
+    committed = load_palette(COMMITTED)
+    for name in FITTED:
+        assert committed[name] == cal.fits[name].colour, name
+
+
+def test_calibrate_command_writes_a_palette_the_config_loads(tmp_path: Path) -> None:
+    sc = load_scenario(scenario_path("paper"))
+    cfg = load_config(ROOT / "config" / "agent.yaml")
+    write_frames(sc, cfg.camera, [1000, 1001], 3, tmp_path / "f")
+    out = tmp_path / "pal.yaml"
+    r = CliRunner().invoke(
+        app,
+        [
+            "perception",
+            "calibrate",
+            str(tmp_path / "f" / "frames"),
+            str(tmp_path / "f" / "labels"),
+            "--out",
+            str(out),
+            "--only",
+            ",".join(FITTED),
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    assert set(load_palette(out)) == set(FITTED)
+    conf = tmp_path / "agent.yaml"
+    conf.write_text(f"segmenter: {{palette: {out.name}}}\n")
+    assert load_config(conf).segmenter.palette == out.resolve()
+    r = CliRunner().invoke(
+        app, ["perception", "calibrate", str(tmp_path), str(tmp_path), "--out", str(out)]
+    )
+    assert r.exit_code == 2 and "names.txt" in r.output
+
+
+def test_bad_palettes_are_refused_with_the_file_line_and_field(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("labels:\n  grass: {bgr: [1, 2], hue_spread: 5, sat_spread: 5, val_spread: 5}\n")
+    with pytest.raises(PaletteError, match=r"bad.yaml:2: labels.grass.bgr: three integers"):
+        load_palette(bad)
+    conf = tmp_path / "agent.yaml"
+    conf.write_text("segmenter:\n  palette: missing.yaml\n")
+    with pytest.raises(ConfigError, match=r"agent.yaml:2: segmenter.palette: file not found"):
+        load_config(conf)
+    conf.write_text("segmenter:\n  palette: bad.yaml\n")
+    with pytest.raises(ConfigError, match=r"segmenter.palette.*invalid palette"):
+        load_config(conf)

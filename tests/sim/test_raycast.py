@@ -1,0 +1,101 @@
+"""The independent renderer: objects with height hide what is behind them, the sun and its
+shadows change with the seed, the lens distortion and motion blur options do what they say,
+and a seed renders the same frame twice."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sitl.optics import CameraPose, Lens
+from sitl.raycast import POLE, RaycastRenderer, RenderOptions
+from sitl.scenario import LABELS, load_scenario, scenario_path
+from sitl.world import Scene
+
+LENS = Lens(352, 352, 300.0, 300.0, 176.0, 176.0)
+
+
+def _scene() -> Scene:
+    return Scene(load_scenario(scenario_path("paper")))
+
+
+def test_a_tree_hides_the_ground_behind_it_and_the_sign_stands_on_its_pole() -> None:
+    scene = _scene()
+    rr = RaycastRenderer(scene, LENS, 60.0, seed=0)
+    _, lab = rr.render(6.0, 1.6, -5.0, 0.0)  # facing the tree at (10, 1.6), r 0.8
+    tree = lab == LABELS.index("tree")
+    assert tree.sum() > 500
+    # the dome's top occludes ground beyond its footprint: tree pixels whose ground point
+    # (the flat-world projection) is more than its radius from the trunk
+    cam = CameraPose.of_vehicle(6.0, 1.6, -5.0, 0.0, 60.0)
+    rays = cam.world_rays(LENS.pixel_rays())
+    t = -cam.centre_ned_m[2] / rays[..., 2]
+    gn = cam.centre_ned_m[0] + t * rays[..., 0]
+    ge = cam.centre_ned_m[1] + t * rays[..., 1]
+    behind = tree & (np.hypot(gn - 10.0, ge - 1.6) > 0.8 + 0.1)
+    assert behind.sum() > 100
+    _, lab = rr.render(14.0, 0.8, -5.0, 0.0)
+    assert (lab == LABELS.index("stop_sign")).sum() > 300 and (lab == POLE).sum() > 20
+    _, lab = rr.render(20.5, 1.0, -5.0, math.pi)  # from behind: a bare plate, not a sign
+    assert (lab == LABELS.index("stop_sign")).sum() == 0 and (lab == POLE).sum() > 100
+
+
+def test_the_sun_and_its_shadows_change_with_the_seed_and_a_seed_repeats() -> None:
+    scene = _scene()
+    a = RaycastRenderer(scene, LENS, 60.0, seed=1).render(6.0, 1.6, -5.0, 0.0)[0]
+    b = RaycastRenderer(scene, LENS, 60.0, seed=1).render(6.0, 1.6, -5.0, 0.0)[0]
+    c = RaycastRenderer(scene, LENS, 60.0, seed=2).render(6.0, 1.6, -5.0, 0.0)[0]
+    assert np.array_equal(a, b)
+    assert np.abs(a.astype(float) - c.astype(float)).mean() > 3.0
+
+
+def test_lens_distortion_moves_pixels_as_the_lens_model_says() -> None:
+    lens = Lens(352, 352, 300.0, 300.0, 176.0, 176.0, k1=-0.2)
+    xy = lens.pixel_rays()
+    xd, yd = lens.distort(xy[..., 0], xy[..., 1])  # back to where each pixel is
+    u = lens.cx_px + lens.fx_px * xd
+    v = lens.cy_px + lens.fy_px * yd
+    uu, vv = np.meshgrid(np.arange(352.0), np.arange(352.0))
+    assert np.abs(u - uu).max() < 1e-3 and np.abs(v - vv).max() < 1e-3
+    # the rendered plate sits where the distorted lens model puts the plate's centre
+    scene = _scene()
+    rr = RaycastRenderer(scene, lens, 60.0, options=RenderOptions(k1=-0.2), seed=0)
+    pose = (14.5, -1.0, -5.0, 0.25)
+    _, lab = rr.render(*pose)
+    v, u = np.nonzero(lab == LABELS.index("stop_sign"))
+    cam = CameraPose.of_vehicle(*pose, 60.0)
+    pu, pv = cam.to_pixels(lens, np.array([[17.2, 1.0, -2.0]]))[0][0]
+    assert math.hypot(u.mean() - pu, v.mean() - pv) < 2.0
+    fu, fv = cam.to_pixels(LENS, np.array([[17.2, 1.0, -2.0]]))[0][0]
+    assert math.hypot(fu - pu, fv - pv) > 3.0  # and the distortion moved it
+
+
+def test_motion_blur_smears_the_texture_along_the_motion() -> None:
+    scene = _scene()
+    sharp = RaycastRenderer(scene, LENS, 60.0, seed=0).render(4.0, 0.0, -5.0, 0.0)[0]
+    blurred = RaycastRenderer(scene, LENS, 60.0, options=RenderOptions(motion_blur_s=0.05), seed=0)
+    img = blurred.render(4.0, 0.0, -5.0, 0.0, velocity_ned_m_s=(3.0, 0.0, 0.0))[0]
+
+    def grad(a: np.ndarray, axis: int) -> float:
+        return float(np.abs(np.diff(a.astype(float).mean(axis=2), axis=axis)).mean())
+
+    # moving north (image up) blurs vertical detail more than horizontal detail
+    assert grad(img, 0) < 0.8 * grad(sharp, 0)
+    assert grad(img, 0) / grad(img, 1) < grad(sharp, 0) / grad(sharp, 1)
+
+
+def test_culling_objects_out_of_view_changes_no_pixel(monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    scene = _scene()
+    poses = [
+        (6.0, 1.6, -5.0, 0.0),
+        (14.0, 0.8, -5.0, 0.4),
+        (17.0, -6.0, -5.0, 1.2),
+        (25.0, 2.0, -5.0, math.pi),
+        (10.0, -10.0, -5.0, -2.0),
+    ]
+    fast = [RaycastRenderer(scene, LENS, 60.0, seed=0).render(*p) for p in poses]
+    monkeypatch.setattr(RaycastRenderer, "_near", lambda self, *a: True)
+    full = [RaycastRenderer(scene, LENS, 60.0, seed=0).render(*p) for p in poses]
+    for (a, la), (b, lb) in zip(fast, full, strict=True):
+        assert np.array_equal(la, lb) and np.array_equal(a, b)
