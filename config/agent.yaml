@@ -25,7 +25,7 @@ camera:
   height_px: 352
   fx_px: 300.0
   fy_px: 300.0
-  pitch_deg: 60.0       # below the horizon; 90 = looking straight down
+  pitch_deg: 45.0       # below the horizon; 90 = looking straight down (45: a stop sign 2 m up is in view from 11 m, at 60 only from 5 m)
   reconnect_backoff_s: 0.5
   stale_after_s: 2.0
 

@@ -1,36 +1,36 @@
 # colour palette written by `safenav perception calibrate` (README, Perception)
 fitted_from: 120 labelled frames in out/calib/frames
-spread_k: 4.0
-min_hue_spread: 6.0
+spread_k: 5.0
+min_hue_spread: 3.0
 iou_on_these_frames:
-  grass: 0.9024
-  sidewalk: 0.9356
-  tree: 0.9298
-  water: 0.9727
-  stop_sign: 0.7112
+  grass: 0.9003
+  sidewalk: 0.9586
+  tree: 0.9276
+  water: 0.9743
+  stop_sign: 0.7058
 labels:
   grass:
     bgr:
     - 45
-    - 126
-    - 75
-    hue_spread: 6.0
-    sat_spread: 23.72
-    val_spread: 83.03
+    - 125
+    - 74
+    hue_spread: 7.41
+    sat_spread: 29.65
+    val_spread: 103.78
     pixels: 2400000
     hsv_mean:
     - 49.0
     - 163.0
-    - 126.0
+    - 125.0
   sidewalk:
     bgr:
     - 137
     - 142
     - 136
     hue_spread: 90.0
-    sat_spread: 23.72
-    val_spread: 59.3
-    pixels: 839999
+    sat_spread: 29.65
+    val_spread: 74.13
+    pixels: 849556
     hsv_mean:
     - 65.0
     - 11.0
@@ -40,37 +40,37 @@ labels:
     - 22
     - 60
     - 25
-    hue_spread: 11.86
-    sat_spread: 53.37
-    val_spread: 71.16
-    pixels: 641371
+    hue_spread: 14.83
+    sat_spread: 66.72
+    val_spread: 88.96
+    pixels: 701630
     hsv_mean:
     - 57.0
     - 163.0
     - 60.0
   water:
     bgr:
-    - 132
-    - 86
+    - 131
+    - 85
     - 39
-    hue_spread: 6.0
-    sat_spread: 23.72
-    val_spread: 59.3
-    pixels: 318082
+    hue_spread: 7.41
+    sat_spread: 29.65
+    val_spread: 66.72
+    pixels: 352818
     hsv_mean:
     - 105.0
     - 179.0
-    - 132.0
+    - 131.0
   stop_sign:
     bgr:
     - 26
-    - 23
-    - 124
-    hue_spread: 6.0
-    sat_spread: 41.51
-    val_spread: 124.54
-    pixels: 24676
+    - 22
+    - 122
+    hue_spread: 7.41
+    sat_spread: 51.89
+    val_spread: 148.26
+    pixels: 23166
     hsv_mean:
     - 179.0
     - 208.0
-    - 124.0
+    - 122.0
