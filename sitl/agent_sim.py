@@ -19,6 +19,7 @@ import numpy as np
 
 from agent.config import AgentConfig
 from agent.evaluation.perception import SegmentationScore, map_accuracy
+from agent.logs import get_logger
 from agent.mapping.camera_model import Pose
 from agent.perception.segmenter import Segmenter
 from agent.rules import RuleSet
@@ -33,6 +34,8 @@ from .px4 import SimPX4
 from .raycast import RAY_LABELS
 from .scenario import LABELS, Scenario
 from .world import Scene, TruthView
+
+log = get_logger("sim")
 
 
 class SimFrameFeed:
@@ -110,6 +113,18 @@ def perception_accuracy(
             ),
         },
     }
+
+
+def write_perception(
+    record_dir: Path, agent: Agent, scene: Scene, seg: ScoredSegmenter, rules: RuleSet
+) -> None:
+    """`perception.json` in the record; a folder that cannot be written (the record sink
+    already reported it) or a failing measurement is logged, never raised into the run."""
+    try:
+        acc = perception_accuracy(agent, scene, seg, rules)
+        (record_dir / "perception.json").write_text(json.dumps(acc, indent=2))
+    except (OSError, ValueError) as e:
+        log.warning("perception accuracy not written", error=f"{type(e).__name__}: {e}")
 
 
 class CrashingSegmenter:
@@ -225,8 +240,7 @@ async def fly_agent(
     async with agent:
         outcome = await agent.run()  # the mission waits until PX4 has landed and disarmed
     if record_dir is not None:
-        acc = perception_accuracy(agent, scene, scored, rules)
-        (record_dir / "perception.json").write_text(json.dumps(acc, indent=2))
+        write_perception(record_dir, agent, scene, scored, rules)
     return outcome, agent
 
 

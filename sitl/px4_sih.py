@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import math
 import os
 import signal
@@ -361,7 +360,7 @@ async def _fly(
     from agent.service import make_segmenter
     from agent.vehicle import MavsdkVehicle
 
-    from .agent_sim import ScoredSegmenter, SimFrameFeed, perception_accuracy
+    from .agent_sim import ScoredSegmenter, SimFrameFeed, write_perception
 
     vehicle = MavsdkVehicle(cfg.vehicle.connection_url, connect_timeout_s=60)
     await vehicle.connect()
@@ -387,8 +386,4 @@ async def _fly(
             await agent.pilot.safe_hold("stopped")
             return agent.outcome
         finally:
-            try:
-                acc = perception_accuracy(agent, scene, scored, rules)
-                (out / "perception.json").write_text(json.dumps(acc, indent=2))
-            except Exception as e:  # the accuracy is a report; it must not mask the flight's end
-                print(f"perception accuracy not written: {type(e).__name__}: {e}")
+            write_perception(out, agent, scene, scored, rules)

@@ -76,7 +76,14 @@ def test_an_approach_maps_the_sign_at_its_place(setup) -> None:  # type: ignore[
 def test_a_blob_cut_by_the_image_border_is_no_evidence(setup) -> None:  # type: ignore[no-untyped-def]
     cfg, _, rr, seg = setup
     intr, mount = camera_model(cfg.camera)
-    img, _ = rr.render(12.0, 0.8, -5.0, 0.0)  # the plate enters at the top of the image
+    # the approach frame where the plate enters at the top of the image
+    for north in np.arange(2.0, 14.0, 0.1):
+        img, lab = rr.render(north, 0.8, -5.0, 0.0)
+        rows = np.nonzero((lab == 4).any(axis=1))[0]
+        if len(rows) > 12 and rows[0] == 0:
+            break
+    else:
+        raise AssertionError("no frame with the plate cut by the border")
     probs = seg.segment(img, ("grass", "sidewalk", "tree", "water", "stop_sign"))
-    found = find_raised(probs[..., 4], 2.0, intr, mount, Pose(12.0, 0.8, -5.0, 0.0))
+    found = find_raised(probs[..., 4], 2.0, intr, mount, Pose(north, 0.8, -5.0, 0.0))
     assert found and not any(f.whole for f in found)

@@ -115,7 +115,9 @@ def test_a_crashed_task_is_restarted(tmp_path: Path) -> None:
 def test_noisy_battery_switches_once(tmp_path: Path) -> None:
     sc = _scenario("short")
     sc = sc.model_copy(update={"battery": sc.battery.model_copy(update={"noise_percent": 1.5})})
-    fly_lockstep(sc, CFG, RULES, record_dir=tmp_path)
+    # deterministic: with compute charged on a loaded machine the flight is slow enough that
+    # the energy check (rightly) lands short of the goal, which is not what this tests
+    fly_lockstep(sc, CFG, RULES, record_dir=tmp_path, charge_compute=False)
     _check_flight(tmp_path, switches=1)
     assert len(load_record(tmp_path).events_of("mode_trigger")) == 1
 

@@ -17,7 +17,6 @@ from agent.evaluation.campaign import Trial, run_trial
 from agent.mission import energy
 from agent.pilot import Pilot
 
-
 ROOT = Path(__file__).resolve().parents[2]
 
 
