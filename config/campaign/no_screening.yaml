@@ -26,7 +26,7 @@ camera:
   height_px: 352
   fx_px: 300.0
   fy_px: 300.0
-  pitch_deg: 60.0       # below the horizon; 90 = looking straight down
+  pitch_deg: 45.0       # below the horizon; 90 = looking straight down (45: a stop sign 2 m up is in view from 11 m, at 60 only from 5 m)
   reconnect_backoff_s: 0.5
   stale_after_s: 2.0
 
@@ -35,8 +35,12 @@ segmenter:
   model: CIDAS/clipseg-rd64-refined   # hub id or local folder for clipseg
   threads: 2
   dtype: auto           # auto (bf16 where the CPU computes it natively), fp32 or bf16
+  # colour backend: the palette fitted by `safenav perception calibrate` from labelled frames
+  # of the simulator's renderer (python -m sitl frames); calibrate your own for a real camera
+  palette: ../palettes/raycast.yaml
 
 map:
+  raised_labels_m: {stop_sign: 2.0}   # objects above the ground: height of their centre
   size_m: 100
   resolution_m: 0.25
   origin_north_m: -50
@@ -53,12 +57,36 @@ modes:
 
 planning:
   screen: false             # screen every candidate against the hard STL specs before flying
+  deadline_s: 5.0           # a plan not ready by then counts as failed (retried, hovering)
+  retry_s: 20.0             # failed plans are retried this long, then the vehicle lands
+
+recovery:                   # holds, their timeouts and escalations (docs/MISSION.md)
+  resume_after_s: 1.0       # after a stale-state PX4 hold: state fresh this long -> resume
+  stale_land_after_s: 10.0  # state stale this long -> PX4 LAND
+  camera_hold_s: 20.0       # camera or perception lost this long -> land
+  perception_fail_k: 5      # consecutive frames that fail segmentation = perception lost
+  task_restarts_land: 6     # a task restarted this often -> land
+  operator_hold_s: 600.0    # an operator hold longer than this -> land
+  land_timeout_s: 120.0     # PX4 not reporting landed/disarmed by then -> exit non-zero
+  energy_reserve_s: 5.0     # low battery: land when the goal (and the descent) is further
+  critical_battery_percent: 7.0  # than the battery lasts to PX4's BAT_CRIT_THR, less the reserve
 
 mqtt:
   enabled: false
   host: 127.0.0.1
-  port: 1883
+  port: 1883                # 8883 for the TLS listener of config/mosquitto/mosquitto-safenav.conf
+  # username: safenav-1     # = vehicle_id with config/mosquitto/acl.conf; password via
+  #                         # SAFENAV_MQTT__PASSWORD
+  tls: false
+  # ca_file: /etc/safenav/mqtt-ca.crt       # the CA that signed the broker's certificate
+  # cert_file: /etc/safenav/mqtt-client.crt # client certificate, if the broker requires one
+  # key_file: /etc/safenav/mqtt-client.key
   topic_prefix: safenav
+  # signed commands (README "MQTT ground link"): `safenav cmd keygen FILE`, same file on the
+  # ground station; without a key the link only publishes (commands are refused)
+  # command_key_file: /etc/safenav/command.key
+  command_window_s: 5.0     # a command's ts_ms within +- this of the agent's clock
+  allow_override: false     # true: `switch_mode ... override` may relax low-battery rules
   status_hz: 2
 
 logging:
