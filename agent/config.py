@@ -95,6 +95,12 @@ class MapConfig(_Section):
     # stop sign's plate on its pole): mapped where the ray through the object's centre meets
     # that height, not the ground (which would put a 2 m high sign metres too far)
     raised_labels_m: dict[str, Annotated[float, Field(gt=0, le=50)]] = Field(default_factory=dict)
+    # obstacles with height (a tree): of each blob only the part within this depth beyond
+    # its nearest edge in the image (where it meets the ground) is mapped; what it hides
+    # behind is left unseen (projected, its top and shadow would land metres behind it)
+    tall_obstacle_depth_m: dict[str, Annotated[float, Field(gt=0, le=50)]] = Field(
+        default_factory=dict
+    )
 
 
 class ModesConfig(_Section):

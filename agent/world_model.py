@@ -18,7 +18,7 @@ from .mapping.camera_model import Intrinsics, Mount, Pose
 from .mapping.costmap import CostParams, build_costmap, update_costmap
 from .mapping.grid import GridSpec, Window
 from .mapping.projection import project_frame
-from .mapping.raised import find_raised, raised_observation, seen_at_height
+from .mapping.raised import find_raised, hidden_behind, raised_observation, seen_at_height
 from .mapping.semantic import SemanticGrid
 from .mapping.view import BeliefView
 from .rules import ModeRules, RuleSet
@@ -61,6 +61,19 @@ class WorldModel:
         self.frames = 0
         self.set_mode(mode)
 
+    def _hidden(self, probs: np.ndarray, pose: Pose) -> np.ndarray | None:
+        """Pixels behind the near edge of a tall obstacle (`map.tall_obstacle_depth_m`)."""
+        tall = {
+            self.labels.index(lab): d
+            for lab, d in self.cfg.map.tall_obstacle_depth_m.items()
+            if lab in self.labels
+        }
+        out = None
+        for k, depth in tall.items():
+            h = hidden_behind(probs[..., k], depth, self.intr, self.mount, pose)
+            out = h if out is None else out | h
+        return out
+
     def _raised_labels(self) -> dict[int, float]:
         """Label index -> height of the raised labels this agent maps."""
         return {
@@ -93,7 +106,9 @@ class WorldModel:
         if raised:
             probs = probs.copy()
             probs[..., list(raised)] = 0.0  # the ground itself is none of them
-        obs = project_frame(probs, self.intr, self.mount, pose, self.grid)
+        obs = project_frame(
+            probs, self.intr, self.mount, pose, self.grid, hidden=self._hidden(probs, pose)
+        )
         win = self.sgrid.update(obs, t_s)
         if win.empty:
             return win

@@ -40,6 +40,7 @@ segmenter:
 
 map:
   raised_labels_m: {stop_sign: 2.0}   # objects above the ground: height of their centre
+  tall_obstacle_depth_m: {tree: 2.0}  # map a tree's blob only 2 m beyond its ground edge
   size_m: 100
   resolution_m: 0.25
   origin_north_m: -50

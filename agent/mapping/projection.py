@@ -60,8 +60,11 @@ def project_frame(
     pose: Pose,
     grid: GridSpec,
     max_range_m: float = 30.0,
+    hidden: np.ndarray | None = None,
 ) -> Observation:
-    """Warp `probs` (H, W, n) float32 into the grid cells the camera saw."""
+    """Warp `probs` (H, W, n) float32 into the grid cells the camera saw; `hidden` (H, W)
+    bool marks pixels whose ground is not what they show (the top of a tree seen in front of
+    the ground behind it): cells they fall on are not observed by this frame."""
     if probs.ndim != 3 or probs.shape[:2] != (intr.height_px, intr.width_px):
         raise ValueError(
             f"probabilities must be ({intr.height_px}, {intr.width_px}, n), got {probs.shape}"
@@ -107,4 +110,10 @@ def project_frame(
         & (v <= intr.height_px - 1)
         & (rng <= max_range_m)
     )
+    if hidden is not None and hidden.any():
+        shown = np.ascontiguousarray((~hidden).astype(np.float32))
+        seen = cv2.warpPerspective(
+            shown, M, (w, h), flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=1.0
+        )
+        valid &= seen >= 0.999
     return Observation(win, out, valid)

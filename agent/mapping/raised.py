@@ -120,3 +120,36 @@ def raised_observation(
             probs[disc, 0] = f.probability
             valid |= disc
     return Observation(win, probs, valid)
+
+
+def hidden_behind(
+    prob: np.ndarray,
+    depth_m: float,
+    intr: Intrinsics,
+    mount: Mount,
+    pose: Pose,
+    ground_ne: np.ndarray | None = None,
+) -> np.ndarray:
+    """(H, W) bool: pixels of a tall obstacle's blob (`prob` >= 0.5) whose ground point lies
+    more than `depth_m` beyond the nearest edge of that blob in their image column (the run
+    of the label that ends lowest in the image below them, where the obstacle meets the
+    ground). Projected onto the ground they would put the obstacle's top, and its shadow,
+    metres behind it; what they show is the obstacle, what is on the ground there is hidden."""
+    mask = prob >= PRESENT
+    h, w = mask.shape
+    if not mask.any():
+        return np.zeros_like(mask)
+    if ground_ne is None:
+        vv, uu = np.mgrid[0:h, 0:w]
+        uv = np.column_stack([uu.ravel(), vv.ravel()]).astype(np.float64)
+        ground_ne = image_to_ground(intr, mount, pose, uv).reshape(h, w, 2)
+    below = np.zeros_like(mask)
+    below[:-1] = mask[1:]
+    bottom = mask & ~below  # the lowest pixel of each run in its column
+    rows = np.arange(h)[:, None]
+    idx = np.where(bottom, rows, h)
+    nearest = np.minimum.accumulate(idx[::-1], axis=0)[::-1]  # the run's bottom row
+    nearest = np.minimum(nearest, h - 1)
+    base = np.take_along_axis(ground_ne, nearest[:, :, None].repeat(2, axis=2), axis=0)
+    dist = np.linalg.norm(ground_ne - base, axis=2)
+    return np.asarray(mask & ~(dist <= depth_m))

@@ -87,3 +87,31 @@ def test_a_blob_cut_by_the_image_border_is_no_evidence(setup) -> None:  # type: 
     probs = seg.segment(img, ("grass", "sidewalk", "tree", "water", "stop_sign"))
     found = find_raised(probs[..., 4], 2.0, intr, mount, Pose(north, 0.8, -5.0, 0.0))
     assert found and not any(f.whole for f in found)
+
+
+def test_a_tall_obstacle_is_mapped_from_where_it_meets_the_ground(setup) -> None:  # type: ignore[no-untyped-def]
+    """A tree dome's top, projected onto the ground, lands metres behind the tree: with its
+    blob cut at 2 m beyond its ground edge the mapped tree is nearer the true crown."""
+    cfg, scene, rr, seg = setup
+
+    def tree_error(depths: dict[str, float]) -> tuple[float, float]:
+        c = cfg.model_copy(
+            update={"map": cfg.map.model_copy(update={"tall_obstacle_depth_m": depths})}
+        )
+        wm = WorldModel(c, load_rules(c.rules_file), "normal")
+        for i, n in enumerate(np.arange(2.0, 7.0, 0.25)):  # towards the tree at (10, 1.6)
+            img, _ = rr.render(n, 1.6, -5.0, 0.0)
+            wm.observe(seg.segment(img, wm.labels), Pose(n, 1.6, -5.0, 0.0), 0.2 * i)
+        k = wm.labels.index("tree")
+        tree = wm.sgrid.known & (wm.sgrid.probs[..., k] > 0.5)
+        ii, jj = np.nonzero(tree)
+        north = wm.grid.origin_n_m + (ii + 0.5) * wm.grid.resolution_m
+        east = wm.grid.origin_e_m + (jj + 0.5) * wm.grid.resolution_m
+        near = np.hypot(north - 10.0, east - 1.6) < 4.0
+        beyond = (np.hypot(north - 10.0, east - 1.6) - 0.8)[near]
+        return float(np.percentile(beyond, 95)), float(near.sum())
+
+    full, _ = tree_error({})
+    cut, cells = tree_error({"tree": 2.0})
+    assert full > 0.9  # the flat projection smears the dome beyond its crown (1.09 m)
+    assert cut < 0.7 and cells > 20  # cut: within 0.46 m of the crown, and still mapped
