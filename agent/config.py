@@ -101,6 +101,10 @@ class MapConfig(_Section):
     tall_obstacle_depth_m: dict[str, Annotated[float, Field(gt=0, le=50)]] = Field(
         default_factory=dict
     )
+    # ground cells farther than this from the camera are not fused: far cells are seen at a
+    # grazing angle, where an altitude error of 1 m moves them by several metres (PX4's
+    # barometric altitude drifts 1-2 m)
+    max_range_m: Annotated[float, Field(gt=0, le=200)] = 30.0
 
 
 class ModesConfig(_Section):

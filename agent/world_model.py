@@ -107,7 +107,13 @@ class WorldModel:
             probs = probs.copy()
             probs[..., list(raised)] = 0.0  # the ground itself is none of them
         obs = project_frame(
-            probs, self.intr, self.mount, pose, self.grid, hidden=self._hidden(probs, pose)
+            probs,
+            self.intr,
+            self.mount,
+            pose,
+            self.grid,
+            self.cfg.map.max_range_m,
+            hidden=self._hidden(probs, pose),
         )
         win = self.sgrid.update(obs, t_s)
         if win.empty:

@@ -42,6 +42,7 @@ segmenter:
 map:
   raised_labels_m: {stop_sign: 2.0}   # objects above the ground: height of their centre
   tall_obstacle_depth_m: {tree: 2.0}  # map a tree's blob only 2 m beyond its ground edge
+  max_range_m: 12.0   # fuse ground cells up to 12 m away (farther: grazing, altitude-error prone)
   size_m: 100
   resolution_m: 0.25
   origin_north_m: -50
