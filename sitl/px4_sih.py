@@ -101,6 +101,9 @@ class BatteryDrop:
     goal_ne_m: tuple[float, float]
     progress: float = PX4_DROP_PROGRESS
     floor_percent: float = 50.0
+    # PX4 takes a PARAM_SET only addressed to its own system id, 1 + instance in SITL (a
+    # drop sent to system 1 was ignored by instance 1 in CI): the truth tap's source system
+    target_system: int = 1
     t_s: float | None = None  # time.monotonic() of the drop
     at_ne_m: tuple[float, float] | None = None
 
@@ -118,7 +121,9 @@ class BatteryDrop:
         real32 = mavutil.mavlink.MAV_PARAM_TYPE_REAL32
         try:
             for _ in range(3):  # UDP: the same value thrice, harmless if PX4 got it once
-                conn.mav.param_set_send(1, 1, b"SIM_BAT_MIN_PCT", self.floor_percent, real32)
+                conn.mav.param_set_send(
+                    self.target_system, 1, b"SIM_BAT_MIN_PCT", self.floor_percent, real32
+                )
         finally:
             conn.close()
         self.t_s, self.at_ne_m = s.t_s, (s.ned_m[0], s.ned_m[1])
@@ -201,6 +206,7 @@ class TruthTap:
     latest: TruthSample | None = None
     samples: int = 0
     origin: tuple[float, float, float] | None = None  # lat, lon (deg), alt (m)
+    system_id: int | None = None  # PX4's MAVLink system id (1 + instance in SITL)
     on_sample: Any = None  # called with each TruthSample on the listener thread
     _stop: threading.Event = field(default_factory=threading.Event)
     _thread: threading.Thread | None = None
@@ -221,6 +227,7 @@ class TruthTap:
             lat, lon, alt = m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3
             if self.origin is None:
                 self.origin = (lat, lon, alt)
+                self.system_id = int(m.get_srcSystem())
             lat0, lon0, alt0 = self.origin
             n = math.radians(lat - lat0) * EARTH_RADIUS_M
             e = math.radians(lon - lon0) * EARTH_RADIUS_M * math.cos(math.radians(lat0))
@@ -318,6 +325,8 @@ def fly_px4(
         tap.start()
         px4.wait_ready()
         tap.wait()
+        if drop is not None:
+            drop.target_system = tap.system_id or 1 + i
         camera = SimCamera(scene, cfg.camera, tap.pose, None, seed=seed)
         meta: dict[str, Any] = {
             "scenario": sc.name,

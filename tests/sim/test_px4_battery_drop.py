@@ -25,7 +25,7 @@ def test_the_floor_drops_once_when_the_vehicle_passes_midway() -> None:
     port = _free_port()
     px4 = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}")
     try:
-        drop = BatteryDrop(port, (0.0, 0.0), (40.0, 0.0))
+        drop = BatteryDrop(port, (0.0, 0.0), (40.0, 0.0), target_system=3)
         for t, north in enumerate((0.0, 10.0, 19.9)):
             drop.check(_at(north, 3.0, float(t)))  # sideways offset does not count
         assert drop.t_s is None
@@ -35,6 +35,7 @@ def test_the_floor_drops_once_when_the_vehicle_passes_midway() -> None:
         m = px4.recv_match(type="PARAM_SET", blocking=True, timeout=2.0)
         assert m is not None
         assert m.param_id.rstrip("\x00") == "SIM_BAT_MIN_PCT" and m.param_value == 50.0
+        assert m.target_system == 3  # PX4 instance 2's own id, or PX4 ignores it
         while px4.recv_match(type="PARAM_SET", blocking=True, timeout=0.3) is not None:
             pass  # the repeats of the same value
         drop.check(_at(30.0, 0.0, 9.0))  # once only
