@@ -36,6 +36,8 @@ def _warp_world(tmp_path: Path) -> tuple[str, str]:
     cfg["output_dir"] = str(tmp_path / "out")
     cfg["segmenter"].pop("palette", None)
     cfg["map"]["raised_labels_m"] = {}
+    cfg["map"]["tall_obstacle_depth_m"] = {}  # the map as it was: every cell projected,
+    cfg["map"]["max_range_m"] = 30.0  # out to 30 m
     conf = tmp_path / "agent-warp.yaml"
     conf.write_text(yaml.safe_dump(cfg))
     return str(scen), str(conf)
