@@ -195,7 +195,7 @@ def bench_segment(
     size: Annotated[int, typer.Option(help="frame size (square)")] = 352,
     prompts: Annotated[int, typer.Option(help="number of label prompts")] = 5,
     threads: Annotated[int, typer.Option(help="torch threads")] = 2,
-    dtype: Annotated[str, typer.Option(help="auto, fp32 or bf16")] = "auto",
+    dtype: Annotated[str, typer.Option(help="auto, fp32, bf16 or int8 (ONNX Runtime)")] = "auto",
     json_out: Annotated[bool, typer.Option("--json", help="print JSON")] = False,
 ) -> None:
     """Segmenter time per frame and peak memory (CLIPSeg: against the standard HF call)."""

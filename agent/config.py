@@ -77,8 +77,14 @@ class SegmenterConfig(_Section):
     backend: Literal["clipseg", "color"] = "color"
     model: str = "CIDAS/clipseg-rd64-refined"
     threads: Annotated[int, Field(ge=1, le=64)] = 2
-    dtype: Literal["auto", "fp32", "bf16"] = "auto"  # auto: bf16 where the CPU has it natively
+    # auto: bf16 where the CPU has it natively, else fp32; int8: the vision encoder in int8
+    # through ONNX Runtime (exported and quantised once, cached in onnx_cache_dir)
+    dtype: Literal["auto", "fp32", "bf16", "int8"] = "auto"
     background_prompt: str | None = None
+    onnx_cache_dir: Path | None = None  # None: $XDG_CACHE_HOME/safenav/clipseg-onnx
+    # int8: frames (PNG/JPEG) from the camera that set the activation ranges (None: smooth
+    # synthetic frames; calibrate on real frames for a real checkpoint)
+    int8_calibration_dir: Path | None = None
     # colour backend: a palette fitted by `safenav perception calibrate` (None: the built-in
     # palette, the colours of the simulator's flat `warp` renderer)
     palette: Path | None = None
@@ -264,7 +270,21 @@ def load_config(path: str | Path | None) -> AgentConfig:
             setattr(cfg, name, (base / p).resolve())
     _check_mqtt_files(cfg.mqtt, base, path or "<defaults>", marks)
     _check_palette(cfg.segmenter, base, path or "<defaults>", marks)
+    _resolve_segmenter_dirs(cfg.segmenter, base, path or "<defaults>", marks)
     return cfg
+
+
+def _resolve_segmenter_dirs(seg: SegmenterConfig, base: Path, path: str | Path, marks: Any) -> None:
+    """The int8 cache and calibration folders, relative to the config's folder; a
+    calibration folder that is not there refuses the config."""
+    for name in ("onnx_cache_dir", "int8_calibration_dir"):
+        p = getattr(seg, name)
+        if p is not None and not p.is_absolute():
+            setattr(seg, name, (base / p).resolve())
+    cal = seg.int8_calibration_dir
+    if cal is not None and not cal.is_dir():
+        line = marks.line(("segmenter", "int8_calibration_dir")) if marks is not None else None
+        raise ConfigError(path, line, "segmenter.int8_calibration_dir", f"not a folder: {cal}")
 
 
 def _check_palette(seg: SegmenterConfig, base: Path, path: str | Path, marks: Any) -> None:

@@ -46,7 +46,12 @@ def make_segmenter(cfg: AgentConfig) -> Segmenter:
         from .perception.clipseg import ClipSegSegmenter
 
         return ClipSegSegmenter(
-            cfg.segmenter.model, threads=cfg.segmenter.threads, dtype=cfg.segmenter.dtype
+            cfg.segmenter.model,
+            threads=cfg.segmenter.threads,
+            dtype=cfg.segmenter.dtype,
+            background_prompt=cfg.segmenter.background_prompt,
+            onnx_cache_dir=cfg.segmenter.onnx_cache_dir,
+            int8_calibration_dir=cfg.segmenter.int8_calibration_dir,
         )
     from .perception.calibrate import load_palette
     from .perception.color import ColorSegmenter

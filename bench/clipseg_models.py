@@ -55,8 +55,14 @@ def real_size(folder: Path) -> Path:
     return save_checkpoint(folder, CLIPSegConfig(use_complex_transposed_convolution=True))
 
 
-def tiny(folder: Path, image_size: int = 352) -> Path:
-    """A few layers and small hidden sizes: the same code paths in well under a second."""
+def tiny(
+    folder: Path,
+    image_size: int = 352,
+    extract_layers: tuple[int, ...] = (0, 1, 2),
+    complex_head: bool = False,
+) -> Path:
+    """A few layers and small hidden sizes: the same code paths in well under a second
+    (`complex_head`: rd64-refined's convolution + two transposed convolutions)."""
     from transformers import CLIPSegConfig
 
     vocab = char_vocab()
@@ -81,7 +87,8 @@ def tiny(folder: Path, image_size: int = 352) -> Path:
             "patch_size": 32,
         },
         projection_dim=16,
-        extract_layers=[0, 1, 2],
+        extract_layers=list(extract_layers),
+        use_complex_transposed_convolution=complex_head,
         reduce_dim=16,
         decoder_num_attention_heads=2,
         decoder_intermediate_size=32,

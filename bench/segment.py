@@ -72,19 +72,25 @@ def run_clipseg(
             capture_output=True,
         )
     rss0 = _peak_rss_mb()
-    seg = ClipSegSegmenter(model, threads=threads, dtype=dtype)
+    cache = tempfile.TemporaryDirectory()  # int8: exported and quantised in this run
+    t_load = time.perf_counter()
+    seg = ClipSegSegmenter(model, threads=threads, dtype=dtype, onnx_cache_dir=Path(cache.name))
+    load_s = time.perf_counter() - t_load
     imgs = [_frame(size, k) for k in range(frames)]
     ours = _timed(lambda f: seg.segment(f, labels), imgs, warmup=4)
     rss_ours = _peak_rss_mb()
     ref = ClipSegSegmenter(model, threads=threads, dtype="fp32")
     std = _timed(lambda f: ref.segment_standard(f, labels), imgs[: std_frames + 1], warmup=1)
     ours_fp32 = _timed(lambda f: ref.segment(f, labels), imgs[:6], warmup=1)
+    agreement = mask_agreement(seg, ref, imgs[:8], labels)
+    cache.cleanup()
     res = {
         "backend": "clipseg",
         "dtype": seg.dtype_name,
         "size": size,
         "prompts": prompts,
         "threads": threads,
+        "load_s": load_s,
         "ms_per_frame": statistics.median(ours),
         "ms_p90": float(np.percentile(ours, 90)),
         "peak_rss_mb": rss_ours,
@@ -94,10 +100,29 @@ def run_clipseg(
         "speedup_vs_standard": statistics.median(std) / statistics.median(ours),
         "peak_rss_with_reference_mb": _peak_rss_mb(),
         "random_weights": tmp is not None,
+        **agreement,
     }
     if tmp is not None:
         tmp.cleanup()
     return res
+
+
+def mask_agreement(seg: Any, ref: Any, frames: list[np.ndarray], labels: tuple[str, ...]) -> dict:
+    """How often `seg` and the fp32 reference make the same call: per-pixel mask (p > 0.5)
+    agreement over every label, the winning label's agreement, and the logits' error."""
+    masks, wins, rel = [], [], []
+    for f in frames:
+        a, b = seg.segment(f, labels), ref.segment(f, labels)
+        masks.append(float(((a > 0.5) == (b > 0.5)).mean()))
+        wins.append(float((a.argmax(-1) == b.argmax(-1)).mean()))
+        la, lb = seg.logits(f, labels), ref.logits(f, labels)
+        rel.append(float(np.linalg.norm(la - lb) / max(float(np.linalg.norm(lb)), 1e-12)))
+    return {
+        "mask_agreement_vs_fp32": float(np.mean(masks)),
+        "mask_agreement_worst_frame": float(np.min(masks)),
+        "argmax_agreement_vs_fp32": float(np.mean(wins)),
+        "logits_relative_error": float(np.max(rel)),
+    }
 
 
 def run_color(size: int, prompts: int, frames: int = 60) -> dict[str, Any]:

@@ -10,6 +10,11 @@ per-prompt binary loss, so each label is an independent "is this X" probability)
 `background_prompt`, the background's logit is added as one more prompt and a softmax across
 all prompts at `temperature` makes the labels compete with each other and with the background
 (probabilities then sum to at most 1).
+
+Speed: the vision encoder runs only to the deepest layer the decoder reads and the decoder
+skips the work the standard call repeats per prompt (`clipseg_fast`, exact). `dtype: int8`
+runs that trunk in int8 through ONNX Runtime (`clipseg_onnx`), checked against fp32 by mask
+agreement in the tests and the benchmark.
 """
 
 from __future__ import annotations
@@ -52,6 +57,9 @@ def resolve_dtype(dtype: str) -> str:
     return dtype
 
 
+_IMAGES = {".png", ".jpg", ".jpeg"}
+
+
 class ClipSegSegmenter:
     name = "clipseg"
 
@@ -63,14 +71,17 @@ class ClipSegSegmenter:
         dtype: str = "auto",
         background_prompt: str | None = None,
         temperature: float = 1.0,
+        onnx_cache_dir: Path | None = None,
+        int8_calibration_dir: Path | None = None,
     ) -> None:
         torch, tf = _import_torch()
         self.torch = torch
         torch.set_num_threads(threads)
         self.dtype_name = resolve_dtype(dtype)
-        self.dtype = {"fp32": torch.float32, "bf16": torch.bfloat16}.get(self.dtype_name)
+        torch_dtypes = {"fp32": torch.float32, "bf16": torch.bfloat16, "int8": torch.float32}
+        self.dtype = torch_dtypes.get(self.dtype_name)
         if self.dtype is None:
-            raise SegmenterError(f"dtype must be auto, fp32 or bf16, got {dtype!r}")
+            raise SegmenterError(f"dtype must be auto, fp32, bf16 or int8, got {dtype!r}")
         local = Path(model)
         if local.exists() and not (local / "config.json").exists():
             raise SegmenterError(f"model folder {local} has no config.json (incomplete download?)")
@@ -95,6 +106,46 @@ class ClipSegSegmenter:
         self.background_prompt = background_prompt
         self.temperature = temperature
         self._embeddings: dict[tuple[str, ...], Any] = {}
+        from .clipseg_fast import VisionTrunk, decode
+
+        self._decode = decode
+        self.trunk: Any = VisionTrunk(self.model.clip.vision_model, self.model.extract_layers)
+        self.onnx: Any = None
+        if self.dtype_name == "int8":
+            from .clipseg_onnx import OnnxClipSeg
+
+            self.onnx = OnnxClipSeg(
+                self.trunk,
+                self.model.decoder,
+                self.model.config.to_json_string(),
+                self.input_hw,
+                threads,
+                self.calibration_pixels(int8_calibration_dir),
+                str(model),
+                onnx_cache_dir,
+            )
+
+    def calibration_pixels(self, folder: Path | None, limit: int = 16) -> list[np.ndarray]:
+        """Pixel values of the int8 calibration frames: the images in `folder` (the camera's
+        own frames: PNG or JPEG, the first `limit` by name), else 8 smooth synthetic ones."""
+        if folder is None:
+            rng = np.random.default_rng(0)
+            h, w = self.input_hw
+            frames = [
+                cv2.GaussianBlur((rng.random((h, w, 3)) * 255).astype(np.uint8), (0, 0), 3)
+                for _ in range(8)
+            ]
+        else:
+            files = sorted(p for p in Path(folder).glob("*") if p.suffix.lower() in _IMAGES)
+            if not files:
+                raise SegmenterError(f"int8 calibration folder {folder} has no PNG or JPEG frames")
+            frames = []
+            for f in files[:limit]:
+                img = cv2.imread(str(f), cv2.IMREAD_COLOR)
+                if img is None:
+                    raise SegmenterError(f"int8 calibration frame {f} cannot be read as an image")
+                frames.append(img)
+        return [self.pixel_values(f).float().numpy() for f in frames]
 
     def _prompt_texts(self, labels: tuple[str, ...]) -> list[str]:
         texts = [self.prompts.get(lab, lab.replace("_", " ")) for lab in labels]
@@ -131,14 +182,11 @@ class ClipSegSegmenter:
         torch = self.torch
         emb = self._embed(labels)
         pv = self.pixel_values(frame_bgr)
-        n = emb.shape[0]
+        if self.onnx is not None:
+            return torch.from_numpy(self.onnx.logits(pv.numpy(), emb.float().numpy()))
         with torch.inference_mode():
-            vis = self.model.clip.get_image_features(
-                pixel_values=pv, output_hidden_states=True, interpolate_pos_encoding=True
-            )
-            acts = [vis.hidden_states[i + 1].expand(n, -1, -1) for i in self.model.extract_layers]
-            out = self.model.decoder(acts, emb)
-        lg = out.logits if hasattr(out, "logits") else out[0]
+            acts = [a.to(self.dtype) for a in self.trunk(pv)]
+            lg = self._decode(self.model.decoder, acts, emb)
         return (lg[None] if lg.ndim == 2 else lg).float()
 
     def logits(self, frame_bgr: np.ndarray, labels: tuple[str, ...]) -> np.ndarray:

@@ -80,3 +80,18 @@ def test_truncated_config(tmp_path):
     p.write_text("vehicle:\n  connection_url: [udpin://0.0.0.0:14540\nrates:\n")
     with pytest.raises(ConfigError, match="invalid YAML"):
         load_config(p)
+
+
+def test_int8_folders_resolve_against_the_config_and_a_missing_calibration_folder_refuses(
+    tmp_path,
+):
+    (tmp_path / "frames").mkdir()
+    p = tmp_path / "agent.yaml"
+    p.write_text("segmenter:\n  int8_calibration_dir: frames\n  onnx_cache_dir: cache\n")
+    cfg = load_config(p)
+    assert cfg.segmenter.int8_calibration_dir == (tmp_path / "frames").resolve()
+    assert cfg.segmenter.onnx_cache_dir == (tmp_path / "cache").resolve()
+    p.write_text("segmenter:\n  dtype: int8\n  int8_calibration_dir: nope\n")
+    with pytest.raises(ConfigError) as e:
+        load_config(p)
+    assert e.value.line == 3 and "segmenter.int8_calibration_dir" in str(e.value)

@@ -7,5 +7,5 @@ from pathlib import Path
 from bench.clipseg_models import tiny
 
 
-def build_tiny_clipseg(folder: Path, image_size: int = 352) -> Path:
-    return tiny(folder, image_size)
+def build_tiny_clipseg(folder: Path, image_size: int = 352, **kw: object) -> Path:
+    return tiny(folder, image_size, **kw)  # type: ignore[arg-type]
