@@ -58,8 +58,9 @@ def calibrate(
         str | None, typer.Option(help="comma-separated labels to fit (default: all seen)")
     ] = None,
 ) -> None:
-    """Fit each label's colour (HSV mean and spread) from labelled frames; the agent loads
-    the palette with `segmenter.palette: FILE`."""
+    """Fit each label's colour (HSV mean and spread, and a colour histogram written beside
+    it as FILE.hist.npz) from labelled frames; the agent loads them with
+    `segmenter.palette: FILE`."""
     from .cli import _fail
     from .perception.calibrate import calibrate as fit
     from .perception.calibrate import write_palette
@@ -83,5 +84,13 @@ def calibrate(
             f"{k}: bgr {c.bgr} hue +-{c.hue_spread:g} sat +-{c.sat_spread:g} "
             f"val +-{c.val_spread:g} ({f.pixels} px; IoU on these frames "
             f"{'n/a' if iou is None else f'{iou:.3f}'})"
+        )
+    if cal.histogram is not None and cal.histogram_iou is not None:
+        ious = ", ".join(
+            f"{k} {'n/a' if v is None else f'{v:.3f}'}" for k, v in cal.histogram_iou.items()
+        )
+        typer.echo(
+            f"colour histogram (used by the segmenter): smoothing {cal.histogram.sigma_bins:g} "
+            f"cells; IoU on these frames {ious}"
         )
     typer.echo(f"wrote {out}")

@@ -290,7 +290,7 @@ def _resolve_segmenter_dirs(seg: SegmenterConfig, base: Path, path: str | Path, 
 def _check_palette(seg: SegmenterConfig, base: Path, path: str | Path, marks: Any) -> None:
     """Resolve the colour palette against the config's folder and load it once: the agent
     refuses to start on a missing or malformed palette."""
-    from .perception.calibrate import load_palette
+    from .perception.calibrate import load_histogram, load_palette
 
     if seg.palette is None:
         return
@@ -308,6 +308,7 @@ def _check_palette(seg: SegmenterConfig, base: Path, path: str | Path, marks: An
         raise ConfigError(*where, f"file not found: {seg.palette}")
     try:
         load_palette(seg.palette)
+        load_histogram(seg.palette)
     except ValueError as e:
         raise ConfigError(*where, f"invalid palette: {e}") from None
 

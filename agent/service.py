@@ -53,11 +53,14 @@ def make_segmenter(cfg: AgentConfig) -> Segmenter:
             onnx_cache_dir=cfg.segmenter.onnx_cache_dir,
             int8_calibration_dir=cfg.segmenter.int8_calibration_dir,
         )
-    from .perception.calibrate import load_palette
+    from .perception.calibrate import load_histogram, load_palette
     from .perception.color import ColorSegmenter
 
-    palette = load_palette(cfg.segmenter.palette) if cfg.segmenter.palette else None
-    return ColorSegmenter(palette)
+    if cfg.segmenter.palette is None:
+        return ColorSegmenter()
+    return ColorSegmenter(
+        load_palette(cfg.segmenter.palette), histogram=load_histogram(cfg.segmenter.palette)
+    )
 
 
 def record_dir_for(cfg: AgentConfig, out: Path | None) -> Path:

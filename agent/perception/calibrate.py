@@ -6,10 +6,15 @@ segmenter loads (`segmenter.palette`).
 A label seen mostly unsaturated (a pavement grey) ignores hue, whose mean means nothing
 there. Spreads are `SPREAD_K` standard deviations, floored so a flat-coloured label still
 tolerates sensor noise.
+
+The same frames also fit a colour histogram (`histogram.py`: P(label | colour), the
+smoothing chosen by IoU as well), written beside the palette (`NAME.hist.npz`) and used by
+the segmenter instead of the palette's ellipses when the palette file names it.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -20,6 +25,7 @@ import numpy as np
 import yaml
 
 from ..yamlio import FileError, load_yaml
+from .histogram import ColourHistogram, fit_histogram
 from .palette import LabelColour
 
 SPREAD_K = 2.0
@@ -28,6 +34,7 @@ MIN_SPREAD = {"hue": 3.0, "sat": 10.0, "val": 12.0}
 MAX_PIXELS_PER_FRAME = 20_000
 SPREAD_KS = (2.0, 2.5, 3.0, 4.0, 5.0)
 HUE_FLOORS = (3.0, 6.0)
+HISTOGRAM_SIGMAS = (0.5, 1.0)  # smoothing of the colour histogram, in cells
 
 
 class PaletteError(FileError):
@@ -125,6 +132,22 @@ class Calibration:
     spread_k: float
     min_hue_spread: float
     iou: dict[str, float | None]  # on the calibration frames, with the chosen spreads
+    histogram: ColourHistogram | None = None
+    histogram_iou: dict[str, float | None] | None = None
+
+
+def _mean_iou(iou: dict[str, float | None]) -> float:
+    return float(np.mean([v for v in iou.values() if v is not None] or [0.0]))
+
+
+def _score(seg: object, frames: Sequence[np.ndarray], labels: Sequence[np.ndarray],
+           names: Sequence[str], fitted: tuple[str, ...]) -> dict[str, float | None]:  # fmt: skip
+    from ..evaluation.perception import SegmentationScore
+
+    score = SegmentationScore(fitted)
+    for img, lab in zip(frames, labels, strict=True):
+        score.add(seg.segment(img, fitted), lab, names)  # type: ignore[attr-defined]
+    return score.iou()
 
 
 def calibrate(
@@ -135,8 +158,8 @@ def calibrate(
 ) -> Calibration:
     """Fit the palette, choosing how wide each colour is (`spread_k` standard deviations,
     the hue floor) by the mean per-label IoU the colour segmenter then reaches on these
-    frames: the widths are fitted too, not guessed."""
-    from ..evaluation.perception import SegmentationScore
+    frames: the widths are fitted too, not guessed. Then the colour histogram of the same
+    labels, its smoothing chosen the same way."""
     from .color import ColorSegmenter
 
     best: Calibration | None = None
@@ -145,17 +168,23 @@ def calibrate(
             fits = fit_palette(frames, labels, names, wanted, spread_k=k, min_hue_spread=hue)
             fitted = tuple(fits)
             seg = ColorSegmenter({n: f.colour for n, f in fits.items()})
-            score = SegmentationScore(fitted)
-            for img, lab in zip(frames, labels, strict=True):
-                score.add(seg.segment(img, fitted), lab, names)
-            iou = score.iou()
-            mean = float(np.mean([v for v in iou.values() if v is not None] or [0.0]))
-            if best is None or mean > float(
-                np.mean([v for v in best.iou.values() if v is not None] or [0.0])
-            ):
+            iou = _score(seg, frames, labels, names, fitted)
+            if best is None or _mean_iou(iou) > _mean_iou(best.iou):
                 best = Calibration(fits, k, hue, iou)
     assert best is not None
-    return best
+    fitted = tuple(best.fits)
+    counted = fit_histogram(frames, labels, names, fitted)
+    hist, hist_iou = None, None
+    for sigma in HISTOGRAM_SIGMAS:
+        h = ColourHistogram(counted.labels, counted.counts, sigma)
+        iou = _score(ColorSegmenter(histogram=h), frames, labels, names, fitted)
+        if hist_iou is None or _mean_iou(iou) > _mean_iou(hist_iou):
+            hist, hist_iou = h, iou
+    return dataclasses.replace(best, histogram=hist, histogram_iou=hist_iou)
+
+
+def histogram_path(palette: Path) -> Path:
+    return palette.with_name(palette.stem + ".hist.npz")
 
 
 def write_palette(path: Path, cal: Calibration, source: str) -> None:
@@ -179,6 +208,17 @@ def write_palette(path: Path, cal: Calibration, source: str) -> None:
             for k, f in fits.items()
         },
     }
+    if cal.histogram is not None:
+        hp = histogram_path(path)
+        cal.histogram.save(hp)
+        doc["histogram"] = {
+            "file": hp.name,
+            "sigma_bins": cal.histogram.sigma_bins,
+            "iou_on_these_frames": {
+                k: (None if v is None else round(v, 4))
+                for k, v in (cal.histogram_iou or {}).items()
+            },
+        }
     path.parent.mkdir(parents=True, exist_ok=True)
     head = "# colour palette written by `safenav perception calibrate` (README, Perception)\n"
     path.write_text(head + yaml.safe_dump(doc, sort_keys=False))
@@ -215,3 +255,25 @@ def load_palette(path: str | Path) -> dict[str, LabelColour]:
             spreads[key] = float(v)
         out[str(name)] = LabelColour((bgr[0], bgr[1], bgr[2]), **spreads)
     return out
+
+
+def load_histogram(path: str | Path) -> ColourHistogram | None:
+    """The colour histogram a palette file names (`histogram.file`, relative to the palette),
+    None when it names none; a bad entry or file is a `PaletteError`."""
+    data, marks = load_yaml(path, PaletteError)
+    entry = data.get("histogram") if isinstance(data, dict) else None
+    if entry is None:
+        return None
+    if not isinstance(entry, dict) or not isinstance(entry.get("file"), str):
+        raise PaletteError(path, marks.line(("histogram",)), "histogram.file", "a file name")
+    sigma = entry.get("sigma_bins", 0.5)
+    if not isinstance(sigma, int | float) or not sigma >= 0:
+        line = marks.line(("histogram", "sigma_bins"))
+        raise PaletteError(path, line, "histogram.sigma_bins", "a number >= 0")
+    file = Path(path).parent / entry["file"]
+    try:
+        return ColourHistogram.load(file, float(sigma))
+    except ValueError as e:
+        raise PaletteError(
+            path, marks.line(("histogram", "file")), "histogram.file", str(e)
+        ) from None

@@ -1,8 +1,10 @@
 """Colour segmenter: HSV rules and morphology, soft probabilities; a few ms per frame.
 
-A 32x32x32 lookup table over quantised HSV holds each label's probability, a Gaussian of
-the normalised HSV distance to the label's colour (hue wraps around); the per-pixel lookup is
-one indexing operation. A small morphological opening then removes speckle from each label.
+A 32x32x32 lookup table over quantised HSV holds each label's probability: with a fitted
+colour histogram (`histogram.ColourHistogram`, from `safenav perception calibrate`) its
+P(label | colour); else a Gaussian of the normalised HSV distance to the label's palette
+colour (hue wraps around). The per-pixel lookup is one indexing operation. A small
+morphological opening then removes speckle from each label.
 """
 
 from __future__ import annotations
@@ -10,17 +12,22 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from .histogram import BINS, ColourHistogram, colour_cells
 from .palette import DEFAULT_PALETTE, LabelColour
 from .segmenter import SegmenterError, check_frame
-
-BINS = 32
 
 
 class ColorSegmenter:
     name = "color"
 
-    def __init__(self, palette: dict[str, LabelColour] | None = None, open_px: int = 3) -> None:
+    def __init__(
+        self,
+        palette: dict[str, LabelColour] | None = None,
+        open_px: int = 3,
+        histogram: ColourHistogram | None = None,
+    ) -> None:
         self.palette = dict(palette or DEFAULT_PALETTE)
+        self.histogram = histogram
         self.kernel = (
             cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (open_px, open_px))
             if open_px > 1
@@ -30,6 +37,13 @@ class ColorSegmenter:
 
     def _lut(self, labels: tuple[str, ...]) -> np.ndarray:
         if labels in self._luts:
+            return self._luts[labels]
+        if self.histogram is not None:
+            missing = [lab for lab in labels if lab not in self.histogram.labels]
+            if missing:
+                fitted = list(self.histogram.labels)
+                raise SegmenterError(f"colour histogram has no label {missing}; fitted: {fitted}")
+            self._luts[labels] = self.histogram.lut(labels)
             return self._luts[labels]
         missing = [lab for lab in labels if lab not in self.palette]
         if missing:
@@ -56,10 +70,7 @@ class ColorSegmenter:
     def segment(self, frame_bgr: np.ndarray, labels: tuple[str, ...]) -> np.ndarray:
         frame = check_frame(frame_bgr)
         lut = self._lut(tuple(labels))
-        hsv = np.asarray(cv2.cvtColor(frame, cv2.COLOR_BGR2HSV_FULL), np.uint8)  # H 0-255 too
-        q = np.right_shift(hsv, 3).astype(np.intp)
-        flat = (q[..., 0] << 10) | (q[..., 1] << 5) | q[..., 2]  # one index into the table
-        planar = np.take(lut, flat, axis=1)  # (n, H, W): each label contiguous
+        planar = np.take(lut, colour_cells(frame), axis=1)  # (n, H, W): each label contiguous
         if self.kernel is not None:
             for k in range(planar.shape[0]):
                 cv2.morphologyEx(planar[k], cv2.MORPH_OPEN, self.kernel, dst=planar[k])

@@ -74,3 +74,12 @@ labels:
     - 179.0
     - 208.0
     - 122.0
+histogram:
+  file: raycast.hist.npz
+  sigma_bins: 0.5
+  iou_on_these_frames:
+    grass: 0.994
+    sidewalk: 0.9834
+    tree: 0.879
+    water: 0.9935
+    stop_sign: 0.7461

@@ -19,6 +19,7 @@ from agent.perception.calibrate import (
     PaletteError,
     calibrate,
     fit_palette,
+    load_histogram,
     load_palette,
     write_palette,
 )
@@ -97,6 +98,34 @@ def test_the_committed_palette_is_the_fit_of_the_simulator_frames(tmp_path: Path
     committed = load_palette(COMMITTED)
     for name in FITTED:
         assert committed[name] == cal.fits[name].colour, name
+    hist = load_histogram(COMMITTED)
+    assert hist is not None and cal.histogram is not None
+    assert hist.labels == cal.histogram.labels == FITTED
+    assert hist.sigma_bins == cal.histogram.sigma_bins
+    np.testing.assert_array_equal(hist.counts, cal.histogram.counts)
+
+
+def test_the_histogram_beats_the_ellipses_on_grass_in_shadow_and_keeps_the_trees() -> None:
+    """Held-out scenes with the campaign's suns (seeds 0-19, where the palette's ellipses
+    left shadowed grass unlabelled or called it tree): the committed histogram labels grass
+    far better and still finds nearly every tree pixel."""
+    sc = load_scenario(scenario_path("paper"))
+    cfg = load_config(ROOT / "config" / "agent.yaml")
+    hist = ColorSegmenter(load_palette(COMMITTED), histogram=load_histogram(COMMITTED))
+    ellipses = ColorSegmenter(load_palette(COMMITTED))
+    scores = {"hist": SegmentationScore(FITTED), "ellipses": SegmentationScore(FITTED)}
+    tree = RAY_LABELS.index("tree")
+    found = total = 0
+    for img, lab in labelled_frames(sc, cfg.camera, [0, 2, 7, 18], 6):
+        p = hist.segment(img, FITTED)
+        scores["hist"].add(p, lab, RAY_LABELS)
+        scores["ellipses"].add(ellipses.segment(img, FITTED), lab, RAY_LABELS)
+        found += int(((p[..., FITTED.index("tree")] > 0.5) & (lab == tree)).sum())
+        total += int((lab == tree).sum())
+    h, e = scores["hist"].iou(), scores["ellipses"].iou()
+    assert h["grass"] is not None and e["grass"] is not None
+    assert h["grass"] > e["grass"] + 0.05 and h["grass"] > 0.95, (h, e)
+    assert found / total > 0.95, found / total
 
 
 def test_calibrate_command_writes_a_palette_the_config_loads(tmp_path: Path) -> None:
@@ -140,3 +169,30 @@ def test_bad_palettes_are_refused_with_the_file_line_and_field(tmp_path: Path) -
     conf.write_text("segmenter:\n  palette: bad.yaml\n")
     with pytest.raises(ConfigError, match=r"segmenter.palette.*invalid palette"):
         load_config(conf)
+    good = "labels:\n  grass: {bgr: [1, 2, 3], hue_spread: 5, sat_spread: 5, val_spread: 5}\n"
+    bad.write_text(good + "histogram: {file: nope.npz}\n")
+    with pytest.raises(PaletteError, match=r"bad.yaml:3: histogram.file: .*not a colour histogram"):
+        load_histogram(bad)
+    (tmp_path / "short.npz").write_bytes(b"")
+    np.savez(tmp_path / "short.npz", labels=np.array(["grass"]), counts=np.zeros((2, 5), int))
+    bad.write_text(good + "histogram: {file: short.npz}\n")
+    with pytest.raises(PaletteError, match=r"histogram.file: .*expected integer counts"):
+        load_histogram(bad)
+    with pytest.raises(ConfigError, match=r"segmenter.palette.*invalid palette"):
+        load_config(conf)
+
+
+def test_a_histogram_without_a_label_is_refused_by_the_segmenter() -> None:
+    from agent.perception.segmenter import SegmenterError
+
+    seg = ColorSegmenter(load_palette(COMMITTED), histogram=load_histogram(COMMITTED))
+    with pytest.raises(SegmenterError, match="no label \\['road'\\]"):
+        seg.segment(np.zeros((8, 8, 3), np.uint8), ("grass", "road"))
+
+
+def test_the_agent_segments_with_the_committed_histogram() -> None:
+    from agent.service import make_segmenter
+
+    seg = make_segmenter(load_config(ROOT / "config" / "agent.yaml"))
+    assert isinstance(seg, ColorSegmenter) and seg.histogram is not None
+    assert seg.histogram.labels == FITTED
