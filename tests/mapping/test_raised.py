@@ -113,5 +113,7 @@ def test_a_tall_obstacle_is_mapped_from_where_it_meets_the_ground(setup) -> None
 
     full, _ = tree_error({})
     cut, cells = tree_error({"tree": 2.0})
-    assert full > 0.9  # the flat projection smears the dome beyond its crown (1.09 m)
-    assert cut < 0.7 and cells > 20  # cut: within 0.46 m of the crown, and still mapped
+    # the flat projection smears the dome beyond its crown (ellipse palette 1.09 m, colour
+    # histogram 0.71 m); cut, the tree stays within 0.5 m of its crown and is still mapped
+    assert full > cut + 0.2
+    assert cut < 0.5 and cells > 20
