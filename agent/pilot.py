@@ -266,11 +266,21 @@ class Pilot:
             return
         now = self.clock.now()
         traj, t_rel = cmd.traj, now - cmd.t0
-        if any(a <= t_rel < b for a, b in traj.stops):
+        stop = next(((a, b) for a, b in traj.stops if a <= t_rel < b), None)
+        if stop is not None:
             # a full stop (stop sign): once at rest, hold where the vehicle came to rest
             # instead of pulling it back to the exact stop point (that pull-back is motion)
             if self._stop_at is None and est.speed_m_s < 0.15:
                 self._stop_at = (est.pos_ned_m[0], est.pos_ned_m[1])
+                # the pause counts from rest: a vehicle that came to rest late (a longer
+                # braking than planned) still pauses the stop's whole length (rule 4.2 is
+                # judged from arrival; the campaign's 200 seeds broke it 4 times by moving
+                # off 2.9 s after arriving)
+                late = t_rel - stop[0]
+                if late > 0:
+                    cmd = _Track(traj, cmd.t0 + late)
+                    self._command, self.traj_t0 = cmd, cmd.t0
+                    t_rel = now - cmd.t0
         else:
             self._stop_at = None
         if self._stop_at is not None:
