@@ -274,8 +274,7 @@ class Pilot:
                 self._stop_at = (est.pos_ned_m[0], est.pos_ned_m[1])
                 # the pause counts from rest: a vehicle that came to rest late (a longer
                 # braking than planned) still pauses the stop's whole length (rule 4.2 is
-                # judged from arrival; the campaign's 200 seeds broke it 4 times by moving
-                # off 2.9 s after arriving)
+                # judged from arrival, not from when the trajectory planned it)
                 late = t_rel - stop[0]
                 if late > 0:
                     cmd = _Track(traj, cmd.t0 + late)

@@ -1,12 +1,12 @@
 """A full stop lasts its whole pause from when the vehicle came to rest.
 
-The 200-seed paper campaign (ray-cast world) broke rule 4.2 four times by hundredths of a
-km/h: the vehicle came to rest later than the trajectory planned (its velocity response
-lags) and moved off 2.9 s after arriving, inside the rule's 3 s. The pilot now shifts the
-rest of the route by how late it came to rest. Here the trajectory brakes at 3 m/s^2, more
-than the shield lets the vehicle, so it comes to rest late (without the shift it rested
-0.88 s of a 3.5 s pause). Flown in lockstep on our simulated vehicle, judged on its true
-speed.
+Rule 4.2 is judged from arrival, the trajectory's stop interval from when it planned the
+vehicle there: a vehicle that comes to rest late used to move off early. The pilot now
+shifts the rest of the route by how late it came to rest. Here the trajectory brakes at
+3 m/s^2, more than the shield lets the vehicle, so it comes to rest late (without the shift
+it rested 0.88 s of a 3.5 s pause). Flown in lockstep on our simulated vehicle, judged on
+its true speed. (The 200-seed campaign's R4.2 breaches have other causes: re-flown with
+this, the same six seeds broke it the same way; docs/eval/paper-raycast-200-seeds.md.)
 """
 
 from __future__ import annotations
