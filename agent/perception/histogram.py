@@ -7,8 +7,8 @@ label (sky, poles), smoothed by a Gaussian of `sigma_bins` cells (hue wraps arou
 divided by the smoothed total plus a pseudo-count, so a colour seldom seen is no label
 rather than a confident one. Unlike one HSV ellipse per label, a histogram keeps the several
 looks of a label (lit and shadowed grass) and the boundaries between labels that overlap:
-on held-out frames of the simulator's suns, grass 0.92 -> 0.99 IoU and tree 0.90 -> 0.84
-(the tree label loses its rims and gains less shadowed grass; docs/BENCHMARKS.md).
+on held-out frames, grass 0.93 -> 0.99 IoU and tree 0.92 -> 0.87 (the tree label loses
+lit crown edges and no longer takes shadowed grass; docs/BENCHMARKS.md).
 
 The file (`.npz`) holds the integer counts, so a re-fit is compared exactly.
 """
