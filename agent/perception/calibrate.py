@@ -27,6 +27,7 @@ import yaml
 from ..yamlio import FileError, load_yaml
 from .histogram import ColourHistogram, fit_histogram
 from .palette import LabelColour
+from .segmenter import Segmenter
 
 SPREAD_K = 2.0
 GREY_SATURATION = 40.0  # mean saturation (0-255) under which hue is ignored
@@ -140,13 +141,13 @@ def _mean_iou(iou: dict[str, float | None]) -> float:
     return float(np.mean([v for v in iou.values() if v is not None] or [0.0]))
 
 
-def _score(seg: object, frames: Sequence[np.ndarray], labels: Sequence[np.ndarray],
+def _score(seg: Segmenter, frames: Sequence[np.ndarray], labels: Sequence[np.ndarray],
            names: Sequence[str], fitted: tuple[str, ...]) -> dict[str, float | None]:  # fmt: skip
     from ..evaluation.perception import SegmentationScore
 
     score = SegmentationScore(fitted)
     for img, lab in zip(frames, labels, strict=True):
-        score.add(seg.segment(img, fitted), lab, names)  # type: ignore[attr-defined]
+        score.add(seg.segment(img, fitted), lab, names)
     return score.iou()
 
 

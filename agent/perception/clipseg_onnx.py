@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import json
 import logging
 import os
 import subprocess
@@ -239,8 +238,6 @@ def export_pair(
         # atomic: a concurrent start never reads half a file
         os.replace(int8, trunk_path)
         os.replace(dec, decoder_path)
-    meta = {"input_hw": list(input_hw), "decoder": decoder_path.name}
-    trunk_path.with_suffix(".json").write_text(json.dumps(meta))
 
 
 def _main(argv: list[str]) -> None:

@@ -16,7 +16,7 @@ The file (`.npz`) holds the integer counts, so a re-fit is compared exactly.
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -40,27 +40,23 @@ class ColourHistogram:
     labels: tuple[str, ...]
     counts: np.ndarray  # (len(labels) + 1, BINS**3) int64; the last row: no fitted label
     sigma_bins: float = 0.5
-    _luts: dict[tuple[str, ...], np.ndarray] = field(
-        default_factory=dict, compare=False, repr=False
-    )
 
     def lut(self, labels: tuple[str, ...]) -> np.ndarray:
-        """(n, BINS**3) float32 probabilities of `labels` (each must be fitted) per cell."""
-        if labels not in self._luts:
-            smooth = np.stack(
-                [
-                    gaussian_filter(
-                        c.reshape(BINS, BINS, BINS).astype(np.float64),
-                        self.sigma_bins,
-                        mode=("wrap", "nearest", "nearest"),
-                    ).reshape(-1)
-                    for c in self.counts
-                ]
-            )
-            total = smooth.sum(axis=0) + PSEUDO_COUNT
-            rows = [self.labels.index(lab) for lab in labels]
-            self._luts[labels] = np.ascontiguousarray((smooth[rows] / total).astype(np.float32))
-        return self._luts[labels]
+        """(n, BINS**3) float32 probabilities of `labels` (each must be fitted) per cell
+        (the colour segmenter caches it per label set)."""
+        smooth = np.stack(
+            [
+                gaussian_filter(
+                    c.reshape(BINS, BINS, BINS).astype(np.float64),
+                    self.sigma_bins,
+                    mode=("wrap", "nearest", "nearest"),
+                ).reshape(-1)
+                for c in self.counts
+            ]
+        )
+        total = smooth.sum(axis=0) + PSEUDO_COUNT
+        rows = [self.labels.index(lab) for lab in labels]
+        return np.ascontiguousarray((smooth[rows] / total).astype(np.float32))
 
     def save(self, path: Path) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
