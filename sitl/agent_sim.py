@@ -250,12 +250,14 @@ def fly_lockstep(
     rules: RuleSet,
     seed: int | None = None,
     record_dir: Path | None = None,
-    charge_compute: bool = True,
+    charge_compute: bool = False,
     segmenter: Segmenter | None = None,
     setup: Callable[[Agent, InProcessVehicle], None] | None = None,
 ) -> SimRun:
-    """Fly the scenario in lockstep; with `charge_compute` the agent's compute time counts
-    as simulated time (latencies are real, the rest runs as fast as the CPU allows)."""
+    """Fly the scenario in lockstep. Deterministic by default (the agent runs inline, so
+    compute takes no simulated time and a seed gives the same record on any machine); with
+    `charge_compute` the agent's measured compute time counts as simulated time (latencies
+    as on this CPU, and the record then depends on how busy the machine is)."""
     seed = sc.seed if seed is None else seed
     wall0 = time.perf_counter()
     (outcome, agent), sim_s, _, charged = run_lockstep(
