@@ -138,7 +138,7 @@ def rescreen(
         sig = out_of_buffer(sig, mode.clearance_m)
     dt = float(traj.t_s[1] - traj.t_s[0]) if len(traj.t_s) > 1 else 0.1
     for s in mode.specs:
-        rho, _ = judge(s.formula, sig, dt, history)
+        rho, _ = judge(s.screened, sig, dt, history)
         if rho < 0:
             return f"the rest of the route would violate {s.rule_id} ({rho:.2f})"
 

@@ -197,6 +197,7 @@ class DisturbanceObserver:
 
     response_tau_s: float = 0.35
     filter_tau_s: float = 0.1
+    rate_tau_s: float = 0.1  # low-pass of the disturbance's rate (the lead)
     max_m_s: float = 1.0
     gap_s: float = 0.5
     model_ne_m_s: tuple[float, float] = (0.0, 0.0)
@@ -227,6 +228,7 @@ class DisturbanceObserver:
         dn, de = dn0 + (gn - mn - dn0) * b, de0 + (ge - me - de0) * b
         self.estimate_ne_m_s = (dn, de)
         rn, re = self.rate_ne_m_s2
+        b = min(1.0, dt / self.rate_tau_s)
         self.rate_ne_m_s2 = (rn + ((dn - dn0) / dt - rn) * b, re + ((de - de0) / dt - re) * b)
         return self._led()
 

@@ -85,8 +85,7 @@ def _history_len(rules: RuleSet, p: FlightParams) -> int:
     """Samples of the longest body horizon of any mode's G[0,inf] hard rule, plus one."""
     longest = 0.0
     for mode in rules.modes.values():
-        for spec in mode.specs:
-            f = spec.formula
+        for f in (g for spec in mode.specs for g in (spec.formula, spec.screened)):
             body = f.arg if isinstance(f, Always) and math.isinf(f.hi) else f
             h = horizon_samples(body, p.monitor_dt_s)
             if math.isfinite(h):

@@ -20,6 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from .stl import Const, Formula, Pred, STLSyntaxError, parse, signals_of, unbounded_memory
 from .stl.parser import resolve_definitions
 from .stl.syntax import subformulas
+from .stl.tighten import tighten
 from .yamlio import FileError, Loc, Marks, field_name, from_validation, load_yaml
 
 REQUIRED_MODES = ("normal", "low_battery")
@@ -76,6 +77,12 @@ class RuleDecl(_Strict):
     formula: str | None = None
     params: dict[str, dict[str, float]]
     costs: dict[str, dict[str, NonNeg]] = Field(default_factory=dict)
+    # per mode: screened with its deadlines this many seconds earlier and its durations this
+    # much longer (`agent.stl.tighten`), for the vehicle's lag behind a planned route and the
+    # belief's timing error; monitored and reported as written
+    screen_margin_s: dict[str, Annotated[float, Field(ge=0, le=60, allow_inf_nan=False)]] = Field(
+        default_factory=dict
+    )
 
 
 class RulesFile(_Strict):
@@ -100,6 +107,13 @@ class Spec:
     formula: Formula
     formula_text: str
     params: dict[str, float] = field(default_factory=dict)
+    screen_formula: Formula | None = None  # what screening judges (None: `formula`)
+
+    @property
+    def screened(self) -> Formula:
+        """The formula a planned trajectory is judged by (the rule, time-tightened by its
+        `screen_margin_s`)."""
+        return self.formula if self.screen_formula is None else self.screen_formula
 
 
 @dataclass(frozen=True)
@@ -286,10 +300,20 @@ class _Checker:
         limits: dict[str, float] = {}
         for i, rule in enumerate(self.raw.rules):
             loc: Loc = ("rules", i)
-            for m in (*rule.params, *rule.costs):
+            for m in (*rule.params, *rule.costs, *rule.screen_margin_s):
                 if m not in self.raw.modes:
-                    where = "params" if m in rule.params else "costs"
+                    where = next(
+                        w for w in ("params", "costs", "screen_margin_s") if m in getattr(rule, w)
+                    )
                     raise self.fail((*loc, where, m), self._unknown("mode", m, self.raw.modes))
+            for m in rule.screen_margin_s:
+                if rule.kind == "soft" or m not in rule.params:
+                    why = (
+                        "a soft rule is not screened"
+                        if rule.kind == "soft"
+                        else (f"the rule has no params for mode {m}, so it does not apply there")
+                    )
+                    raise self.fail((*loc, "screen_margin_s", m), why)
             if mode not in rule.params:
                 continue
             params = rule.params[mode]
@@ -372,8 +396,10 @@ class _Checker:
         self._check_signal_names((*loc, "formula"), phi, rule.formula)
         self._check_units((*loc, "formula"), phi, rule.formula)
         self._check_memory((*loc, "formula"), phi)
+        margin = rule.screen_margin_s.get(mode, 0.0)
+        tight = tighten(phi, margin) if margin > 0 else None
         return Spec(
-            rule.id, rule.name, rule.text, rule.kind, rule.priority, phi, text, dict(params)
+            rule.id, rule.name, rule.text, rule.kind, rule.priority, phi, text, dict(params), tight
         )
 
 

@@ -136,7 +136,7 @@ def commit_problems(
     if pessimistic is not None:
         worst = pessimistic(traj, sig)
         for s in specs:
-            rho, viol = judge(s.formula, worst, dt, history)
+            rho, viol = judge(s.screened, worst, dt, history)
             soon = tuple(v for v in viol if v.t_start <= t_commit)
             if rho < 0 and soon:
                 out.append(SpecResult(f"{s.rule_id} (unseen ahead)", rho, soon))
@@ -177,7 +177,7 @@ class Screener:
         sig = self.signals(traj)
         results = []
         for s in self.specs:
-            rho, viol = judge(s.formula, sig, self.dt_s, self.history)
+            rho, viol = judge(s.screened, sig, self.dt_s, self.history)
             results.append(SpecResult(s.rule_id, rho, viol))
         if self.specs:
             results += commit_problems(

@@ -197,7 +197,40 @@ CASES = [
         "'F[0,inf]!(sidewalk > 0.5)' cannot be monitored in bounded memory",
         "formula: G[0,inf](sidewalk -> F[0,{exit_s}](!sidewalk) & F[0,inf]",
     ),
+    (
+        "margin_unknown_mode",
+        "screen_margin_s: {normal: 1.0, low_battery: 0.5}",
+        "screen_margin_s: {normal: 1.0, low_batery: 0.5}",
+        "rules[3].screen_margin_s.low_batery",
+        "did you mean 'low_battery'?",
+        "screen_margin_s: {normal: 1.0, low_batery",
+    ),
+    (
+        "margin_negative",
+        "screen_margin_s: {normal: 1.0, low_battery: 0.5}",
+        "screen_margin_s: {normal: -1.0, low_battery: 0.5}",
+        "rules[3].screen_margin_s.normal",
+        "greater than or equal to 0",
+        "screen_margin_s: {normal: -1.0",
+    ),
+    (
+        "margin_soft_rule",
+        "    costs:\n      normal: {sidewalk: 3.0",
+        "    screen_margin_s: {normal: 1.0}\n    costs:\n      normal: {sidewalk: 3.0",
+        "rules[5].screen_margin_s.normal",
+        "a soft rule is not screened",
+        "screen_margin_s: {normal: 1.0}\n    costs",
+    ),
 ]
+
+
+def test_screening_judges_the_tightened_rule_and_monitoring_the_rule():
+    """R4.1 is screened as "stop within 4 s" in normal mode, 4.5 s in low battery."""
+    rs = load_rules(RULES)
+    normal, low = rs.modes["normal"].spec("R4.1"), rs.modes["low_battery"].spec("R4.1")
+    assert str(normal.formula).count("F[0,5]") == 2 and str(normal.screened).count("F[0,4]") == 2
+    assert str(low.screened).count("F[0,4.5]") == 2
+    assert rs.modes["normal"].spec("R3").screened == rs.modes["normal"].spec("R3").formula
 
 
 @pytest.mark.parametrize(
