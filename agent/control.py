@@ -193,11 +193,15 @@ class DisturbanceObserver:
     low-passed over `filter_tau_s`. What it returns is that estimate led by its rate over the
     loop's delay (response + filter): a command cancels the disturbance one response time
     later, and a 6 s gust moved 0.13 m/s in that time (a "stop" then drifted over 0.2 km/h).
+    The rate is low-passed over `rate_tau_s`: over 0.1 s the lead was the derivative of a
+    noisy estimate and a hover setpoint swung by up to 1 km/h between samples (6 of 200
+    campaign flights broke R4.2's 0.2 km/h by 0.01-0.06 km/h at a stop; over 0.5 s the
+    stop-sign pause's robustness rose from 0.043 to 0.054 km/h mean over the same trials).
     Bounded by `max_m_s`; restarts from zero after a gap in commands."""
 
     response_tau_s: float = 0.35
     filter_tau_s: float = 0.1
-    rate_tau_s: float = 0.1  # low-pass of the disturbance's rate (the lead)
+    rate_tau_s: float = 0.5  # low-pass of the disturbance's rate (the lead)
     max_m_s: float = 1.0
     gap_s: float = 0.5
     model_ne_m_s: tuple[float, float] = (0.0, 0.0)

@@ -142,3 +142,29 @@ def test_disturbance_compensation_keeps_speed_and_stops_on_the_truth(
         assert _violations(summ, "R4.2", "normal") > 0
         return
     assert summ["hard_violations"] == 0, json.dumps(summ["rules"])
+
+
+@pytest.mark.parametrize("fix", ["on", "removed"])
+def test_a_stop_sign_pause_stays_stopped_on_the_truth(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fix: str
+) -> None:
+    """Seed 35 of the 200-seed ray-cast campaign: at the stop sign the true speed rose to
+    0.22 km/h 0.2 s into the pause (R4.2's `stopped` is < 0.2 km/h). The disturbance
+    observer's lead was the derivative of a noisy estimate low-passed over 0.1 s: the hold
+    setpoint swung by up to 1 km/h between samples. Its rate is low-passed over 0.5 s now."""
+    if fix == "removed":
+        orig_init = Pilot.__init__
+
+        def fast_rate(self: Pilot, *a: Any, **k: Any) -> None:
+            orig_init(self, *a, **k)
+            assert self.disturbance is not None
+            self.disturbance.rate_tau_s = 0.1
+
+        monkeypatch.setattr(Pilot, "__init__", fast_rate)
+    t = Trial("paper", "config/agent.yaml", "agent", 35, str(tmp_path))
+    summ = run_trial(t)
+    assert summ["rules"]["R4.2"]["normal"]["triggered"]
+    if fix == "removed":
+        assert _violations(summ, "R4.2", "normal") > 0
+        return
+    assert summ["goal_reached"] and summ["hard_violations"] == 0, json.dumps(summ["rules"])
