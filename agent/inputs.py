@@ -163,7 +163,9 @@ class Inputs:
             self._battery.append((b.t_s, b.remaining_percent))
             if not self._airborne() or not self.a.cfg.modes.auto_switch:
                 continue  # no switch on the ground, while landing, or when disabled
-            warning = any(_px4_low_battery(t.text) for t in self.a.pilot.texts)
+            # PX4's warning: the charge state it reports (a companion computer's way), or
+            # its STATUSTEXT where the link also carries a ground station's
+            warning = b.px4_warning or any(_px4_low_battery(t.text) for t in self.a.pilot.texts)
             sw = self.a.modes.battery(b.t_s, b.remaining_percent, warning)
             if sw is not None:
                 self.a._trigger(sw)

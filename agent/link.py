@@ -70,6 +70,14 @@ class BatterySample:
     t_s: float
     remaining_percent: float  # 0-100
     voltage_v: float
+    # PX4's own low-battery warning: BATTERY_STATUS.charge_state LOW, CRITICAL or EMERGENCY
+    # (what PX4's battery module sets from BAT_LOW_THR and below). A companion computer gets
+    # no STATUSTEXT from PX4 (PX4 sends it only on links with a ground station's heartbeat)
+    px4_warning: bool = False
+
+
+# MAV_BATTERY_CHARGE_STATE values that are PX4's warning levels
+CHARGE_STATE_WARNINGS = frozenset({2, 3, 4})  # LOW, CRITICAL, EMERGENCY
 
 
 @dataclass(frozen=True)

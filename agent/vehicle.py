@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import math
 import threading
 import time
@@ -20,6 +21,7 @@ from typing import Any, TypeVar
 import mavsdk
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.action import ActionError
@@ -28,6 +30,7 @@ from mavsdk.plugins.offboard import OffboardError, VelocityNedYaw
 from .channels import Broadcast
 from .clock import Clock, LoopClock
 from .link import (
+    CHARGE_STATE_WARNINGS,
     AttitudeSample,
     BatterySample,
     CommandRejected,
@@ -85,6 +88,7 @@ class MavsdkVehicle(TelemetryHub):
         self._wd_last = 0.0
         self.watchdog_tripped: str | None = None
         self._mode, self._armed, self._landed = "UNKNOWN", False, "UNKNOWN"
+        self._charge_state = 0  # BATTERY_STATUS.charge_state, 0: none seen (UNDEFINED)
 
     # -- connection ------------------------------------------------------------------------
     async def connect(self) -> None:
@@ -135,6 +139,13 @@ class MavsdkVehicle(TelemetryHub):
                 self._pump(tel.subscribe_status_text(), self._on_text), name="mavsdk-text"
             ),
             asyncio.create_task(
+                self._pump(
+                    MavlinkDirectAsync(self.system).subscribe_message("BATTERY_STATUS"),
+                    self._on_battery_status,
+                ),
+                name="mavsdk-battery-status",
+            ),
+            asyncio.create_task(
                 self._pump(self.system.is_connected_state(), self.connected.publish),
                 name="mavsdk-connection",
             ),
@@ -177,9 +188,19 @@ class MavsdkVehicle(TelemetryHub):
         )
 
     def _on_battery(self, b: Any) -> None:
+        warn = self._charge_state in CHARGE_STATE_WARNINGS
         self._battery.publish(
-            BatterySample(self.clock.now(), float(b.remaining_percent), float(b.voltage_v))
+            BatterySample(self.clock.now(), float(b.remaining_percent), float(b.voltage_v), warn)
         )
+
+    def _on_battery_status(self, m: Any) -> None:
+        """The raw BATTERY_STATUS (MAVSDK's battery stream has no charge state): PX4's own
+        low-battery warning reaches a companion computer this way, STATUSTEXT does not."""
+        try:
+            fields = json.loads(m.fields_json)
+            self._charge_state = int(fields.get("charge_state", 0))
+        except (ValueError, TypeError, AttributeError) as e:
+            log.warning("BATTERY_STATUS not understood", error=str(e))
 
     def _on_attitude(self, a: Any) -> None:
         self._attitude.publish(

@@ -18,6 +18,7 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from agent.link import (
+    CHARGE_STATE_WARNINGS,
     AttitudeSample,
     BatterySample,
     CommandRejected,
@@ -99,8 +100,9 @@ class InProcessVehicle(TelemetryHub):
             )
         elif kind == "BATTERY_STATUS":
             volts = [v for v in msg.voltages if v != 65535]
+            warn = int(msg.charge_state) in CHARGE_STATE_WARNINGS
             self._battery.publish(
-                BatterySample(t, float(msg.battery_remaining), sum(volts) / 1000.0)
+                BatterySample(t, float(msg.battery_remaining), sum(volts) / 1000.0, warn)
             )
         elif kind == "HEARTBEAT":
             main, sub = (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF

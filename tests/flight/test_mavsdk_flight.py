@@ -164,3 +164,27 @@ async def test_reconnect_after_a_3_s_link_loss(sim, vehicle):
     await vehicle.wait_healthy(10)
     await vehicle.arm()  # commands work again
     assert sim.sim.armed
+
+
+@pytest.mark.parametrize(
+    "sim_params", [SimParams(battery=BatteryParams(start_percent=16.0, drain_factor=20.0))]
+)
+async def test_px4s_low_battery_warning_reaches_a_companion_computer(sim, vehicle):
+    """PX4 sends no STATUSTEXT to a companion-computer link (issue 14): its low-battery
+    warning arrives as BATTERY_STATUS.charge_state, read through MAVSDK's MavlinkDirect."""
+    seen: list[tuple[float, bool]] = []
+
+    async def watch() -> None:
+        async for b in vehicle.batteries():
+            seen.append((b.remaining_percent, b.px4_warning))
+
+    async with make_pilot(vehicle) as pilot:
+        task = asyncio.create_task(watch())
+        await pilot.start(3.0)  # the battery drains in flight
+        t_end = asyncio.get_running_loop().time() + 20
+        while not any(w for _, w in seen):
+            assert asyncio.get_running_loop().time() < t_end, seen[-5:]
+            await asyncio.sleep(0.2)
+        task.cancel()
+    assert not seen[0][1] and seen[0][0] > 15.0  # no warning above PX4's BAT_LOW_THR
+    assert all(p <= 15.0 for p, w in seen if w)

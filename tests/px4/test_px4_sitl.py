@@ -123,3 +123,60 @@ async def test_preflight_reads_px4s_disarmed_on_the_ground(px4: subprocess.Popen
 
     finally:
         await v.close()
+
+
+@pytest.fixture()
+def px4_draining(tmp_path: Path) -> Iterator[subprocess.Popen[str]]:
+    """PX4 whose simulated battery drains to 5 % in 20 s (PX4's warning at 15 %), with its
+    own low-battery failsafe off."""
+    params = ["COM_LOW_BAT_ACT=0", "SIM_BAT_DRAIN=20", "SIM_BAT_MIN_PCT=5"]
+    proc = subprocess.Popen(
+        [str(LAUNCHER), "-i", str(INSTANCE), "-w", str(tmp_path / "px4"), *params],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
+    assert proc.stdout is not None
+    deadline = time.monotonic() + 60
+    for line in proc.stdout:
+        if "Ready for takeoff" in line or time.monotonic() > deadline:
+            break
+    try:
+        yield proc
+    finally:
+        os.killpg(proc.pid, signal.SIGTERM)
+        try:
+            proc.wait(15)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+
+
+async def test_px4s_battery_warning_reaches_the_companion_link(
+    px4_draining: subprocess.Popen[str],
+) -> None:
+    """Issue 14: as a companion computer MAVSDK never got PX4's STATUSTEXT; PX4's warning
+    arrives in BATTERY_STATUS.charge_state (`BatterySample.px4_warning`)."""
+    v = await _vehicle()
+    seen: list[tuple[float, bool]] = []
+
+    async def watch() -> None:
+        async for b in v.batteries():
+            seen.append((b.remaining_percent, b.px4_warning))
+
+    task = asyncio.create_task(watch())
+    try:
+        async with Pilot(v, LoopClock(), Shield(ShieldLimits(5.0)),
+                         PilotConfig(health_timeout_s=60)) as p:  # fmt: skip
+            await p.start(3.0)  # PX4's simulated battery drains once armed
+            t_end = asyncio.get_running_loop().time() + 60
+            while not any(w for _, w in seen):
+                assert asyncio.get_running_loop().time() < t_end, seen[-5:]
+                await p.hover(0.5)
+            await p.land()
+    finally:
+        task.cancel()
+        await v.close()
+    warned = [pct for pct, w in seen if w]
+    assert warned and max(warned) <= 16.0, seen  # at PX4's BAT_LOW_THR (15 %), not before
+    assert any(pct > 20 and not w for pct, w in seen)  # no warning while the battery was fine

@@ -256,3 +256,17 @@ def test_no_remote_relaxing_of_the_low_battery_mode(tmp_path: Path, allow: bool)
         assert modes == [("normal", "low_battery"), ("low_battery", "normal")]
         (ev,) = rec.events_of("mode_override")
         assert ev["battery_percent"] < CFG.modes.low_battery_percent
+
+
+def test_px4s_own_battery_warning_switches_the_mode(tmp_path: Path) -> None:
+    """PX4's warning (BATTERY_STATUS.charge_state LOW) switches at once, before the agent's
+    own 30 % threshold: here PX4's BAT_LOW_THR is set to 85 % on the simulated PX4."""
+
+    def setup(agent: Any, veh: Any) -> None:
+        veh.sim.battery.p.low_percent = 85.0
+
+    sc = _scenario("short")
+    fly_lockstep(sc, CFG, RULES, record_dir=tmp_path, setup=setup)
+    summ = write_report(load_record(tmp_path), RULES)
+    (sw,) = summ["mode_switches"]
+    assert sw["reason"] == "PX4 battery warning" and sw["to"] == "low_battery", sw
