@@ -80,11 +80,6 @@ rules:
     params:
       normal: {within_s: 5}
       low_battery: {within_s: 5}
-    # screened as "within 4 s" in normal mode: the vehicle comes to rest ~0.5 s after its
-    # reference does and the mapped sign puts "observed" up to ~0.3 s off (5 of 200 campaign
-    # flights stopped 5.1-5.3 s after the true sign came in range); in low battery the
-    # approach at the lower speed needs ~4.5 s, so only 0.5 s can be kept there
-    screen_margin_s: {normal: 1.0, low_battery: 0.5}
 
   - id: R4.2
     name: pause_at_stop

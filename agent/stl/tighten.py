@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 
-from .syntax import And, Always, Const, Eventually, Formula, Implies, Not, Or, Pred, Until
+from .syntax import Always, And, Const, Eventually, Formula, Implies, Not, Or, Pred, Until
 
 
 def tighten(phi: Formula, margin_s: float) -> Formula:

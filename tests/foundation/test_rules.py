@@ -199,16 +199,16 @@ CASES = [
     ),
     (
         "margin_unknown_mode",
-        "screen_margin_s: {normal: 1.0, low_battery: 0.5}",
-        "screen_margin_s: {normal: 1.0, low_batery: 0.5}",
+        "      low_battery: {within_s: 5}\n",
+        "      low_battery: {within_s: 5}\n    screen_margin_s: {normal: 1.0, low_batery: 0.5}\n",
         "rules[3].screen_margin_s.low_batery",
         "did you mean 'low_battery'?",
         "screen_margin_s: {normal: 1.0, low_batery",
     ),
     (
         "margin_negative",
-        "screen_margin_s: {normal: 1.0, low_battery: 0.5}",
-        "screen_margin_s: {normal: -1.0, low_battery: 0.5}",
+        "      low_battery: {within_s: 5}\n",
+        "      low_battery: {within_s: 5}\n    screen_margin_s: {normal: -1.0}\n",
         "rules[3].screen_margin_s.normal",
         "greater than or equal to 0",
         "screen_margin_s: {normal: -1.0",
@@ -224,13 +224,20 @@ CASES = [
 ]
 
 
-def test_screening_judges_the_tightened_rule_and_monitoring_the_rule():
-    """R4.1 is screened as "stop within 4 s" in normal mode, 4.5 s in low battery."""
-    rs = load_rules(RULES)
+def test_screening_judges_the_tightened_rule_and_monitoring_the_rule(tmp_path):
+    """A rule's screen_margin_s: screened as "stop within 4 s" in normal mode, 4.5 s in low
+    battery, monitored as written; a rule without one is screened as written."""
+    path = tmp_path / "rules.yaml"
+    old = "      low_battery: {within_s: 5}\n"
+    path.write_text(
+        TEXT.replace(old, old + "    screen_margin_s: {normal: 1.0, low_battery: 0.5}\n")
+    )
+    rs = load_rules(path)
     normal, low = rs.modes["normal"].spec("R4.1"), rs.modes["low_battery"].spec("R4.1")
     assert str(normal.formula).count("F[0,5]") == 2 and str(normal.screened).count("F[0,4]") == 2
     assert str(low.screened).count("F[0,4.5]") == 2
     assert rs.modes["normal"].spec("R3").screened == rs.modes["normal"].spec("R3").formula
+    assert load_rules(RULES).modes["normal"].spec("R4.1").screen_formula is None
 
 
 @pytest.mark.parametrize(
