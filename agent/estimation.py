@@ -54,8 +54,14 @@ class StateEstimator:
     def __init__(
         self,
         accel_noise_m_s2: float = 2.0,
-        pos_std_m: float = 0.1,
-        vel_std_m_s: float = 0.1,
+        # PX4's EKF2 position and velocity disagree in every transient (its velocity minus
+        # the derivative of its position: 0.17-0.24 m/s RMS on PX4 SITL, and its velocity
+        # 0.31 m/s RMS from SIH's truth): weighted alike (0.1 m / 0.1 m/s) the filter sat
+        # 0.5 m (p99) off PX4's position and gated 6 samples of a 67 s flight as outliers.
+        # Trusting the position (tests/flight/test_estimation_px4.py, the recorded flight):
+        # 0.05 m off PX4's position p99, no rejections, velocity 0.18 m/s RMS from the truth
+        pos_std_m: float = 0.05,
+        vel_std_m_s: float = 0.5,
         gate_probability: float = 0.9999,
         # PX4's telemetry is its EKF's estimate, smooth: a sustained innovation is motion the
         # constant-velocity model did not predict (take-off, braking), not a glitch. With 15

@@ -1,0 +1,124 @@
+"""Record what the agent's estimator is fed on real PX4: every position/velocity sample
+MAVSDK delivers (PX4's EKF2 estimate, on the agent's clock), the setpoints sent and SIH's
+ground truth, over a flight with the motions that trouble a constant-velocity filter
+(take-off climb, hard starts and stops, right-angle turns, the landing).
+
+    python -m bench.px4_telemetry --out tests/data/px4_telemetry.npz
+
+The file is the fixture of `tests/flight/test_estimation_px4.py` (the estimator replayed on
+it, no PX4 needed). Needs `../shared/px4-sitl/run-px4-sih` (or SAFENAV_PX4_LAUNCHER).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from agent.clock import LoopClock
+from agent.control import Shield, ShieldLimits
+from agent.link import VelocitySetpoint
+from agent.pilot import Pilot, PilotConfig
+from agent.planning.trajectory import parameterise
+from agent.vehicle import MavsdkVehicle
+from sitl.px4_sih import Px4Process, TruthSample, TruthTap, default_launcher, free_instance
+
+# legs flown from the take-off point (north, east m), each ending in a full stop, at the
+# normal mode's route speed and twice its acceleration (the hardest the agent commands)
+LEGS_NE_M = ((6.0, 0.0), (6.0, 6.0), (0.0, 6.0), (0.0, 0.0))
+SPEED_M_S, ACCEL_M_S2 = 1.1, 1.0
+
+
+async def _record(instance: int, truth: TruthTap) -> tuple[np.ndarray, ...]:
+    vehicle = MavsdkVehicle(f"udpin://0.0.0.0:{14540 + instance}", connect_timeout_s=30)
+    await vehicle.connect()
+    states: list[tuple[float, ...]] = []
+    truths: list[tuple[float, ...]] = []
+    offset = time.monotonic() - asyncio.get_running_loop().time()
+
+    def on_truth(s: TruthSample) -> None:
+        t = s.t_s - offset  # onto the loop clock the state samples carry
+        truths.append((t, *s.ned_m, *s.vel_ned_m_s))
+
+    truth.on_sample = on_truth
+    setpoints: list[tuple[float, ...]] = []
+    send = vehicle.set_velocity
+
+    async def logged(sp: VelocitySetpoint) -> None:
+        setpoints.append((asyncio.get_running_loop().time(), sp.north_m_s, sp.east_m_s,
+                          sp.down_m_s))  # fmt: skip
+        await send(sp)
+
+    vehicle.set_velocity = logged  # type: ignore[method-assign]
+
+    async def tap() -> None:
+        async for s in vehicle.states():
+            states.append(
+                (s.t_s, s.north_m, s.east_m, s.down_m, s.north_m_s, s.east_m_s, s.down_m_s)
+            )
+
+    task = asyncio.create_task(tap())
+    try:
+        async with Pilot(vehicle, LoopClock(), Shield(ShieldLimits(5.0)),
+                         PilotConfig(health_timeout_s=60)) as p:  # fmt: skip
+            await p.start(3.0)
+            here = np.array(p.estimate().pos_ned_m[:2])
+            home = here.copy()
+            for leg in LEGS_NE_M:
+                target = home + np.array(leg)
+                traj = parameterise(np.array([here, target]), SPEED_M_S, ACCEL_M_S2, -3.0)
+                await p.fly(traj)
+                await p.hover(1.0)
+                here = np.array(p.estimate().pos_ned_m[:2])
+            await p.land()
+            t_end = asyncio.get_running_loop().time() + 60
+            while p.status is None or p.status.armed:
+                if asyncio.get_running_loop().time() > t_end:
+                    break
+                await asyncio.sleep(0.5)
+    finally:
+        task.cancel()
+        truth.on_sample = None
+        await vehicle.close()
+    return np.array(states, float), np.array(truths, float), np.array(setpoints, float)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", type=Path, default=Path("tests/data/px4_telemetry.npz"))
+    ap.add_argument("--launcher", type=Path, default=None)
+    args = ap.parse_args()
+    launcher = args.launcher or default_launcher()
+    instance = free_instance(4)
+    with tempfile.TemporaryDirectory() as work:
+        px4 = Px4Process(launcher, instance, Path(work) / "px4", {"COM_LOW_BAT_ACT": "0"})
+        truth = TruthTap(19410 + instance)
+        try:
+            px4.wait_ready()
+            truth.start().wait()
+            states, truths, setpoints = asyncio.run(_record(instance, truth))
+        finally:
+            truth.close()
+            px4.stop()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(
+        args.out,
+        states=states,
+        truth=truths,
+        setpoints=setpoints,  # t_s, north/east/down m/s: what the pilot sent
+        columns=np.array(
+            ["t_s", "north_m", "east_m", "down_m", "north_m_s", "east_m_s", "down_m_s"]
+        ),  # fmt: skip
+        legs_ne_m=np.array(LEGS_NE_M),
+        note=np.array(f"PX4 SITL SIH via MAVSDK, recorded {time.strftime('%Y-%m-%d')}"),
+    )
+    print(f"{args.out}: {len(states)} state samples, {len(truths)} truth samples, "
+          f"{states[-1, 0] - states[0, 0]:.1f} s")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
