@@ -58,10 +58,12 @@ class StateEstimator:
         # the derivative of its position: 0.17-0.24 m/s RMS on PX4 SITL, and its velocity
         # 0.31 m/s RMS from SIH's truth): weighted alike (0.1 m / 0.1 m/s) the filter sat
         # 0.5 m (p99) off PX4's position and gated 6 samples of a 67 s flight as outliers.
-        # Trusting the position (tests/flight/test_estimation_px4.py, the recorded flight):
-        # 0.05 m off PX4's position p99, no rejections, velocity 0.18 m/s RMS from the truth
+        # Trusting the position more (tests/flight/test_estimation_px4.py, the recorded
+        # flight): 0.18 m off PX4's position p99, no rejections, velocity 0.24 m/s RMS from
+        # the truth. 0.5 m/s did better on PX4 (0.05 m, 0.18 m/s) but differentiates our
+        # simulator's white position noise (velocity error 0.020 -> 0.029 m/s with 0.2)
         pos_std_m: float = 0.05,
-        vel_std_m_s: float = 0.5,
+        vel_std_m_s: float = 0.2,
         gate_probability: float = 0.9999,
         # PX4's telemetry is its EKF's estimate, smooth: a sustained innovation is motion the
         # constant-velocity model did not predict (take-off, braking), not a glitch. With 15

@@ -39,7 +39,7 @@ def test_px4s_telemetry_is_accepted_and_followed() -> None:
     assert len(states) > 1000 and states[-1, 0] - states[0, 0] > 40  # a whole flight
     lag, rejected = _lag(StateEstimator())
     assert rejected == {}, rejected  # PX4's estimate is smooth: nothing to reject
-    assert np.percentile(lag, 99) < 0.1 and lag.max() < 0.15, (lag.max(), rejected)
+    assert np.percentile(lag, 99) < 0.2 and lag.max() < 0.25, (lag.max(), rejected)
 
 
 @pytest.mark.parametrize(
