@@ -36,10 +36,10 @@ pytestmark = [
 INSTANCE = 3  # ports 14543 (MAVSDK), 14583, 19413: clear of a PX4 a user runs on 0
 
 
-@pytest.fixture()
-def px4(tmp_path: Path) -> Iterator[subprocess.Popen[str]]:
+def _run_px4(tmp_path: Path, *params: str) -> Iterator[subprocess.Popen[str]]:
+    """PX4 SITL SIH on INSTANCE with `params`, ready for take-off, stopped afterwards."""
     proc = subprocess.Popen(
-        [str(LAUNCHER), "-i", str(INSTANCE), "-w", str(tmp_path / "px4"), "COM_LOW_BAT_ACT=0"],
+        [str(LAUNCHER), "-i", str(INSTANCE), "-w", str(tmp_path / "px4"), *params],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
@@ -63,6 +63,11 @@ def px4(tmp_path: Path) -> Iterator[subprocess.Popen[str]]:
             proc.wait(15)
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, signal.SIGKILL)
+
+
+@pytest.fixture()
+def px4(tmp_path: Path) -> Iterator[subprocess.Popen[str]]:
+    yield from _run_px4(tmp_path, "COM_LOW_BAT_ACT=0")
 
 
 async def _vehicle() -> MavsdkVehicle:
@@ -129,27 +134,7 @@ async def test_preflight_reads_px4s_disarmed_on_the_ground(px4: subprocess.Popen
 def px4_draining(tmp_path: Path) -> Iterator[subprocess.Popen[str]]:
     """PX4 whose simulated battery drains to 5 % in 20 s (PX4's warning at 15 %), with its
     own low-battery failsafe off."""
-    params = ["COM_LOW_BAT_ACT=0", "SIM_BAT_DRAIN=20", "SIM_BAT_MIN_PCT=5"]
-    proc = subprocess.Popen(
-        [str(LAUNCHER), "-i", str(INSTANCE), "-w", str(tmp_path / "px4"), *params],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        start_new_session=True,
-    )
-    assert proc.stdout is not None
-    deadline = time.monotonic() + 60
-    for line in proc.stdout:
-        if "Ready for takeoff" in line or time.monotonic() > deadline:
-            break
-    try:
-        yield proc
-    finally:
-        os.killpg(proc.pid, signal.SIGTERM)
-        try:
-            proc.wait(15)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
+    yield from _run_px4(tmp_path, "COM_LOW_BAT_ACT=0", "SIM_BAT_DRAIN=20", "SIM_BAT_MIN_PCT=5")
 
 
 async def test_px4s_battery_warning_reaches_the_companion_link(
