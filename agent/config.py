@@ -48,6 +48,13 @@ class VehicleConfig(_Section):
     # as for a vehicle whose own loop rejects wind (PX4's has integral action: `safenav sim
     # --px4` flies with 0)
     velocity_response_tau_s: Annotated[float, Field(ge=0, le=5)] = 0.35
+    # how much the state estimator trusts the vehicle's reported position and velocity (the
+    # measurement noise it assumes). 0.1 / 0.1 suits our simulated vehicle (the truth plus
+    # white 2 cm noise); PX4's EKF2 output is smooth but its velocity disagrees with its
+    # position in every transient: `safenav sim --px4` flies with 0.05 / 0.2, chosen on a
+    # recorded PX4 flight (docs/BENCHMARKS.md, "The estimator on recorded PX4 telemetry")
+    telemetry_position_std_m: Annotated[float, Field(gt=0, le=10)] = 0.1
+    telemetry_velocity_std_m_s: Annotated[float, Field(gt=0, le=10)] = 0.1
 
 
 class RatesConfig(_Section):

@@ -48,22 +48,26 @@ class Update:
     nis: float = math.nan
 
 
+# (position m, velocity m/s) for PX4's EKF2 telemetry (docs/BENCHMARKS.md, "The estimator
+# on recorded PX4 telemetry": 0 rejections, 0.18 m from PX4's position p99)
+PX4_TELEMETRY_STD = (0.05, 0.2)
+
+
 class StateEstimator:
     """`update(sample)` folds in a telemetry sample; `predict_at(t)` extrapolates."""
 
     def __init__(
         self,
         accel_noise_m_s2: float = 2.0,
-        # PX4's EKF2 position and velocity disagree in every transient (its velocity minus
-        # the derivative of its position: 0.17-0.24 m/s RMS on PX4 SITL, and its velocity
-        # 0.31 m/s RMS from SIH's truth): weighted alike (0.1 m / 0.1 m/s) the filter sat
-        # 0.5 m (p99) off PX4's position and gated 6 samples of a 67 s flight as outliers.
-        # Trusting the position more (tests/flight/test_estimation_px4.py, the recorded
-        # flight): 0.18 m off PX4's position p99, no rejections, velocity 0.24 m/s RMS from
-        # the truth. 0.5 m/s did better on PX4 (0.05 m, 0.18 m/s) but differentiates our
-        # simulator's white position noise (velocity error 0.020 -> 0.029 m/s with 0.2)
-        pos_std_m: float = 0.05,
-        vel_std_m_s: float = 0.2,
+        # the noise assumed on the reported position and velocity: our simulator's (white
+        # 2 cm, 2 cm/s). PX4's EKF2 output is smooth, but its velocity disagrees with the
+        # derivative of its position by 0.17-0.24 m/s RMS in transients: weighted alike the
+        # filter sat 0.5 m (p99) off PX4's position and gated its samples as outliers.
+        # PX4_TELEMETRY_STD is chosen on a recorded PX4 flight (test_estimation_px4.py);
+        # in our simulator it differentiates the white position noise (velocity error
+        # 0.020 -> 0.029 m/s RMS) and broke R4.2 in 9 of 36 campaign trials
+        pos_std_m: float = 0.1,
+        vel_std_m_s: float = 0.1,
         gate_probability: float = 0.9999,
         # PX4's telemetry is its EKF's estimate, smooth: a sustained innovation is motion the
         # constant-velocity model did not predict (take-off, braking), not a glitch. With 15

@@ -130,6 +130,8 @@ class Flight:
                 rate_hz=cfg.rates.control_hz,
                 health_timeout_s=cfg.vehicle.health_timeout_s,
                 response_tau_s=cfg.vehicle.velocity_response_tau_s,
+                position_std_m=cfg.vehicle.telemetry_position_std_m,
+                velocity_std_m_s=cfg.vehicle.telemetry_velocity_std_m_s,
             ),
         )
         self.guard = ClearanceGuard(self.world.cmap, rules.modes[NORMAL].clearance_m)

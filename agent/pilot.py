@@ -70,6 +70,9 @@ class PilotConfig:
     health_timeout_s: float = 60.0
     # the vehicle's velocity response (`DisturbanceObserver`); 0 turns compensation off
     response_tau_s: float = 0.35
+    # the measurement noise the state estimator assumes (`vehicle.telemetry_*_std`)
+    position_std_m: float = 0.1
+    velocity_std_m_s: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -99,7 +102,9 @@ class Pilot:
             if self.cfg.response_tau_s > 0
             else None
         )
-        self.estimator = StateEstimator()
+        self.estimator = StateEstimator(
+            pos_std_m=self.cfg.position_std_m, vel_std_m_s=self.cfg.velocity_std_m_s
+        )
         self.status: StatusSample | None = None
         self.texts: deque[StatusText] = deque(maxlen=20)
         self.intervals_s: deque[float] = deque(maxlen=100_000)

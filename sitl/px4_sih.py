@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from agent.estimation import PX4_TELEMETRY_STD
 from agent.mapping.camera_model import Pose
 
 EARTH_RADIUS_M = 6_378_137.0
@@ -310,6 +311,9 @@ def fly_px4(
                     # PX4's response and its first-order model, and push commands to the cap
                     # (a CI flight broke R1 by 0.06 km/h with it)
                     "velocity_response_tau_s": 0.0,
+                    # PX4's smooth but self-inconsistent EKF2 output (estimation.py)
+                    "telemetry_position_std_m": PX4_TELEMETRY_STD[0],
+                    "telemetry_velocity_std_m_s": PX4_TELEMETRY_STD[1],
                 }
             ),
         }

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agent.estimation import StateEstimator
+from agent.estimation import PX4_TELEMETRY_STD, StateEstimator
 from agent.link import StateSample
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "px4_telemetry.npz"
@@ -34,10 +34,15 @@ def _lag(est: StateEstimator) -> tuple[np.ndarray, dict[str, int]]:
     return np.linalg.norm(out[:, :3] - states[:, 1:4], axis=1), rejected
 
 
+def _px4() -> StateEstimator:
+    """The estimator as PX4 flights configure it (`sitl.px4_sih`)."""
+    return StateEstimator(pos_std_m=PX4_TELEMETRY_STD[0], vel_std_m_s=PX4_TELEMETRY_STD[1])
+
+
 def test_px4s_telemetry_is_accepted_and_followed() -> None:
-    states, _, _ = _replay(StateEstimator())
+    states, _, _ = _replay(_px4())
     assert len(states) > 1000 and states[-1, 0] - states[0, 0] > 40  # a whole flight
-    lag, rejected = _lag(StateEstimator())
+    lag, rejected = _lag(_px4())
     assert rejected == {}, rejected  # PX4's estimate is smooth: nothing to reject
     assert np.percentile(lag, 99) < 0.2 and lag.max() < 0.25, (lag.max(), rejected)
 
@@ -45,7 +50,7 @@ def test_px4s_telemetry_is_accepted_and_followed() -> None:
 @pytest.mark.parametrize(
     ("old", "kwargs"),
     [
-        ("equal weights", {"pos_std_m": 0.1, "vel_std_m_s": 0.1}),
+        ("equal weights (our simulator's default)", {}),
         (
             "equal weights, reset after 15",
             {"pos_std_m": 0.1, "vel_std_m_s": 0.1, "reset_after": 15},
@@ -53,7 +58,8 @@ def test_px4s_telemetry_is_accepted_and_followed() -> None:
     ],
 )
 def test_the_old_weighting_gates_px4_and_falls_behind(old: str, kwargs: dict[str, float]) -> None:
-    """The estimator as it was on the same recording: the issue's "outlier NIS" bursts and
-    the position behind PX4's (42 rejections with the reset after 15, as the issue saw)."""
+    """The simulator's weighting (and the estimator as it was) on the same recording: the
+    issue's "outlier NIS" bursts and the position behind PX4's (42 rejections with the reset
+    after 15, as the issue saw). PX4 flights must not fly with it."""
     lag, rejected = _lag(StateEstimator(**kwargs))  # type: ignore[arg-type]
     assert rejected.get("outlier", 0) >= 5 and np.percentile(lag, 99) > 0.3, (old, rejected)
