@@ -194,9 +194,9 @@ class DisturbanceObserver:
     loop's delay (response + filter): a command cancels the disturbance one response time
     later, and a 6 s gust moved 0.13 m/s in that time (a "stop" then drifted over 0.2 km/h).
     The rate is low-passed over `rate_tau_s`: over 0.1 s the lead was the derivative of a
-    noisy estimate and a hover setpoint swung by up to 1 km/h between samples (6 of 200
-    campaign flights broke R4.2's 0.2 km/h by 0.01-0.06 km/h at a stop; over 0.5 s the
-    stop-sign pause's robustness rose from 0.043 to 0.054 km/h mean over the same trials).
+    noisy estimate and a hover setpoint swung by up to 1 km/h between samples. Over 0.5 s
+    (200-seed campaign): R4.2's worst robustness -0.061 -> -0.040 km/h, mean 0.039 ->
+    0.042, but as many flights break it (6 -> 7, docs/eval/paper-raycast-200-seeds.md).
     Bounded by `max_m_s`; restarts from zero after a gap in commands."""
 
     response_tau_s: float = 0.35
