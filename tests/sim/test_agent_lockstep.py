@@ -259,8 +259,10 @@ def test_no_remote_relaxing_of_the_low_battery_mode(tmp_path: Path, allow: bool)
 
 
 def test_px4s_own_battery_warning_switches_the_mode(tmp_path: Path) -> None:
-    """PX4's warning (BATTERY_STATUS.charge_state LOW) switches at once, before the agent's
-    own 30 % threshold: here PX4's BAT_LOW_THR is set to 85 % on the simulated PX4."""
+    """PX4's warning switches at once, before the agent's own 30 % threshold: here PX4's
+    BAT_LOW_THR is set to 85 % on the simulated PX4. Our simulated PX4 warns both ways
+    (charge state and STATUSTEXT), so this is the mission's end of it; that the charge state
+    alone reaches a companion is test_mavsdk_flight's and test_px4_sitl's to show."""
 
     def setup(agent: Any, veh: Any) -> None:
         veh.sim.battery.p.low_percent = 85.0
