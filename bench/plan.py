@@ -20,7 +20,7 @@ import numpy as np
 from agent.mapping.inflation import distance_to_obstacles
 from agent.planning.grid_planner import GridPlanner
 from agent.planning.problem import NoPath, Problem, path_cost
-from agent.planning.rrtx import RRTX
+from agent.planning.rrtx import RRTX, warm_up
 
 
 def random_map(
@@ -195,6 +195,7 @@ def one_map(seed: int, budget_s: float) -> dict[str, Any]:
 
 
 def campaign(maps: int = 20, budget_s: float = 0.25) -> dict[str, Any]:
+    warm_up()  # the kernels' compilation (or cache load) is not the planner's time
     rows, failed = [], []
     for s in range(maps):
         try:

@@ -1,37 +1,35 @@
 """RRT-X (Otte & Frazzoli 2016) over the cost map: a goal-rooted graph whose nodes keep a
 cost-to-goal `g` and a look-ahead `lmc`, a priority queue of inconsistent nodes, rewiring
-cascades, and orphaning when edges become lethal. A cost-map update arrives as a dirty window;
-only edges crossing changed cells are re-evaluated (a spatial index from cells to edges).
+cascades, and orphaning when edges become lethal or dearer. A cost-map update arrives as a
+dirty window; only the edges whose cells it touches are re-evaluated.
 
 The world is seen through the `Problem` (validity: lethal cells; objective: the exact line
-integral of the cost per metre). Neighbour queries use a grid hash. Each step of the paper's
-algorithm is a small named method.
+integral of the cost per metre). The graph lives in arrays end to end (`kernels.Graph`:
+forward-star adjacency with edge ids, every edge's crossed cells); the algorithm's steps are
+small compiled kernels (`kernels`), and this class owns the arrays, their capacity and the
+order of the steps. An edge is never deleted: one through a lethal cell costs inf and is
+not in the graph until its cells clear again.
 """
 
 from __future__ import annotations
 
-import heapq
 import math
 import time
-from collections import defaultdict
 
 import numpy as np
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
-from scipy.spatial import cKDTree
 
-from .grid_planner import shortcut
-from .problem import NoPath, Problem, crossings, motion_cost
+from . import kernels as K
+from .problem import NoPath, Problem, crossings
 
-BLOCKED = 1e18  # a lethal lattice edge's weight in the compressed layout (beyond the search limit)
 # the undirected moves of a 16-connected lattice, in lattice steps
 LATTICE_MOVES = ((0, 1), (1, 0), (1, 1), (1, -1), (1, 2), (2, 1), (1, -2), (2, -1))
-
 INF = math.inf
+POPS_PER_CHECK = 20_000  # queue pops between deadline checks in a repair
 
 
 class RRTX:
     name = "rrtx"
+    batch_repair_edges = 400  # more changed edges than this: one Dijkstra rebuild instead
 
     def __init__(
         self,
@@ -42,8 +40,8 @@ class RRTX:
         eps: float = 1e-9,
         lattice_step: int = 2,
     ) -> None:
-        self.problem = problem
-        s, g = problem.check()
+        self._t_created = time.perf_counter()
+        problem.check()
         self.lattice_step = lattice_step  # 0: no batch seeding (pure incremental RRT-X)
         if lattice_step:
             # neighbours within the lattice's 16-connected reach (and a little more)
@@ -52,235 +50,241 @@ class RRTX:
         self.step = step_m
         self.eps = eps
         self.rng = np.random.default_rng(seed)
-        self.pos: list[tuple[float, float]] = []
-        self.g: list[float] = []
-        self.lmc: list[float] = []
-        self.parent: list[int] = []
-        self._children: list[set[int]] | None = []
-        self.nbrs: list[dict[int, float]] = []  # symmetric edge costs
-        self.hash: dict[tuple[int, int], list[int]] = defaultdict(list)
-        self.edge_cells: dict[tuple[int, int], set[tuple[int, int]]] = defaultdict(set)
-        self.queue: list[tuple[float, float, int]] = []
-        self._kd: cKDTree | None = None
-        self._kd_n = 0
-        self.in_queue: set[int] = set()
-        self.goal = self._add_node(problem.goal_ne_m)
-        self.g[self.goal] = self.lmc[self.goal] = 0.0
+        self._set_problem(problem)
+        rows, cols = problem.cost.shape
+        self._bhead = np.full(
+            (
+                int(rows * problem.resolution_m / self.r) + 2,
+                int(cols * problem.resolution_m / self.r) + 2,
+            ),
+            -1,
+            np.int64,
+        )
+        self.n = self.m = self.nc = 0
+        self._bnext = np.zeros(0, np.int64)  # the bucket lists' links, one per node
+        self._Q = K.Queue(np.empty(0), np.empty(0), np.empty(0, np.int64), np.zeros(1, np.int64))
+        self._alloc(nodes=1024, edges=4096, cells=4096 * 8)
+        self.goal = self._add_nodes(np.array([problem.goal_ne_m], float))[0]
+        self._G.g[self.goal] = self._G.lmc[self.goal] = 0.0
         self.robot_ne = problem.start_ne_m
         self.bot = -1
         self.best_cost = INF
         self.best_path: np.ndarray | None = None
         self.first_path_s: float | None = None  # seconds from construction to a first path
-        self._t_created = time.perf_counter()
         self.seeded = False
-        # lattice edges (seeded in a batch): endpoints, current cost, crossed cells and the
-        # length fraction in each, for the vectorised cost-map update
-        self._lat_u = self._lat_v = np.zeros(0, int)
-        self._lat_w = self._lat_len = np.zeros(0)
-        self._lat_cells = np.zeros((0, 0, 2), int)
-        self._lat_frac = np.zeros((0, 0))
-        self._lat_index_cache: dict[tuple[int, int], int] | None = None
-        self._lat_range = (0, 0)
-        self._lat_order = self._lat_indices = np.zeros(0, int)
-        self._pos_arr = np.zeros((0, 2))
-        self._lat_indptr = np.zeros(1, int)
 
-    # -- nodes and the grid hash -----------------------------------------------------------
-    def _key(self, p: tuple[float, float]) -> tuple[int, int]:
-        return (int(p[0] // self.r), int(p[1] // self.r))
+    # -- arrays and their capacity ---------------------------------------------------------------
+    def _set_problem(self, problem: Problem) -> None:
+        self.problem = problem
+        self._cost = np.ascontiguousarray(problem.cost, dtype=np.float64)
+        self._frame = (
+            float(problem.resolution_m),
+            float(problem.origin_n_m),
+            float(problem.origin_e_m),
+        )
 
-    def _add_node(self, p: tuple[float, float]) -> int:
-        v = len(self.pos)
-        self.pos.append(p)
-        self.g.append(INF)
-        self.lmc.append(INF)
-        self.parent.append(-1)
-        if self._children is not None:
-            self._children.append(set())
-        self.nbrs.append({})
-        self.hash[self._key(p)].append(v)
-        return v
+    def _alloc(self, nodes: int, edges: int, cells: int) -> None:
+        """(Re)allocate every array with room for this many, keeping what is there."""
+        old = getattr(self, "_G", None)
 
-    def near(self, p: tuple[float, float], radius: float) -> list[int]:
-        k0, k1 = self._key(p)
-        span = int(math.ceil(radius / self.r))
-        out = []
-        for a in range(k0 - span, k0 + span + 1):
-            for b in range(k1 - span, k1 + span + 1):
-                for v in self.hash.get((a, b), ()):
-                    q = self.pos[v]
-                    if (q[0] - p[0]) ** 2 + (q[1] - p[1]) ** 2 <= radius * radius:
-                        out.append(v)
-        return out
+        def grow(
+            name: str, cap: int, shape: tuple[int, ...], dtype: type, fill: float | None
+        ) -> np.ndarray:
+            # edge and cell arrays are read only below their counts: no fill needed
+            a: np.ndarray = (
+                np.empty((cap, *shape), dtype)
+                if fill is None
+                else np.full((cap, *shape), fill, dtype)
+            )
+            if old is not None:
+                prev = getattr(old, name)
+                a[: min(len(prev), cap)] = prev[:cap]  # grown or shrunk, the live part kept
+            return a
+
+        self._G = K.Graph(
+            pos=grow("pos", nodes, (2,), np.float64, 0.0),
+            g=grow("g", nodes, (), np.float64, INF),
+            lmc=grow("lmc", nodes, (), np.float64, INF),
+            parent=grow("parent", nodes, (), np.int64, -1),
+            head=grow("head", nodes, (), np.int64, -1),
+            inq=grow("inq", nodes, (), np.bool_, False),
+            eu=grow("eu", edges, (), np.int64, None),
+            ev=grow("ev", edges, (), np.int64, None),
+            ew=grow("ew", edges, (), np.float64, None),
+            elen=grow("elen", edges, (), np.float64, None),
+            ec_ptr=grow("ec_ptr", edges + 1, (), np.int64, 0),
+            ci=grow("ci", cells, (), np.int32, None),
+            cj=grow("cj", cells, (), np.int32, None),
+            cf=grow("cf", cells, (), np.float64, None),
+            ebb=grow("ebb", edges, (4,), np.int32, None),
+            hnext=grow("hnext", 2 * edges, (), np.int64, None),
+        )
+        bn = np.full(nodes, -1, np.int64)
+        bn[: len(self._bnext)] = self._bnext
+        self._bnext = bn
+        qcap = 4 * nodes + 64  # room for every node and the stale entries of lazy deletion
+        q = K.Queue(np.empty(qcap), np.empty(qcap), np.empty(qcap, np.int64), np.zeros(1, np.int64))
+        s = int(self._Q.size[0])
+        q.k1[:s], q.k2[:s], q.v[:s] = self._Q.k1[:s], self._Q.k2[:s], self._Q.v[:s]
+        q.size[0] = s
+        self._Q = q
+
+    def _reserve(self, nodes: int = 0, edges: int = 0, cells: int = 0) -> None:
+        G = self._G
+        need = (self.n + nodes, self.m + edges, self.nc + cells)
+        have = (len(G.pos), len(G.eu), len(G.ci))
+        if any(a > b for a, b in zip(need, have, strict=True)):
+            self._alloc(*(max(a, 2 * b) if a > b else b for a, b in zip(need, have, strict=True)))
+
+    # -- views for readers (tests, benchmarks) ---------------------------------------------------
+    @property
+    def pos(self) -> np.ndarray:
+        return self._G.pos[: self.n]
+
+    @property
+    def g(self) -> np.ndarray:
+        return self._G.g[: self.n]
+
+    @property
+    def lmc(self) -> np.ndarray:
+        return self._G.lmc[: self.n]
+
+    @property
+    def parent(self) -> np.ndarray:
+        return self._G.parent[: self.n]
+
+    def edges(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The graph's edges now (u, v, cost), those through a lethal cell left out."""
+        G, m = self._G, self.m
+        keep = np.isfinite(G.ew[:m])
+        return G.eu[:m][keep], G.ev[:m][keep], G.ew[:m][keep]
+
+    # -- nodes, edges, neighbours ------------------------------------------------------------
+    def _add_nodes(self, P: np.ndarray) -> np.ndarray:
+        """New nodes at the points P (k, 2), unconnected; their ids."""
+        k = len(P)
+        self._reserve(nodes=k)
+        ids = np.arange(self.n, self.n + k)
+        G = self._G
+        G.pos[ids] = P
+        _, on, oe = self._frame
+        K.bucket_insert(self.n, self.n + k, G.pos, self.r, on, oe, self._bhead, self._bnext)
+        self.n += k
+        return ids
+
+    def _add_edges(
+        self,
+        u: np.ndarray,
+        v: np.ndarray,
+        length: np.ndarray,
+        ci: np.ndarray,
+        cj: np.ndarray,
+        cf: np.ndarray,
+        counts: np.ndarray,
+    ) -> None:
+        """Edges u-v with their crossed cells (flat, `counts` per edge, each >= 1)."""
+        k, total = len(u), int(counts.sum())
+        self._reserve(edges=k, cells=total)
+        G, m0, c0 = self._G, self.m, self.nc
+        G.eu[m0 : m0 + k], G.ev[m0 : m0 + k], G.elen[m0 : m0 + k] = u, v, length
+        G.ci[c0 : c0 + total], G.cj[c0 : c0 + total], G.cf[c0 : c0 + total] = ci, cj, cf
+        G.ec_ptr[m0 + 1 : m0 + k + 1] = c0 + np.cumsum(counts)
+        self.m, self.nc = m0 + k, c0 + total
+        self._edges_added(m0)
+
+    def _edges_added(self, m0: int) -> None:
+        """Edges m0 .. m are stored with their cells: their boxes, costs on the current map,
+        and their half-edges linked into the forward star."""
+        G, m = self._G, self.m
+        K.edge_boxes(m0, m, G)
+        K.set_all_edge_costs(self._cost, m0, m, G)
+        src = np.empty(2 * (m - m0), np.int64)
+        src[0::2], src[1::2] = G.eu[m0:m], G.ev[m0:m]
+        K.link_half_edges_from(src, 2 * m0, self.n, G.head, G.hnext)
+
+    def _connect(self, v: int, others: np.ndarray) -> None:
+        """Edges from node v to each of `others` along straight segments."""
+        P = self._G.pos
+        others = others[np.any(P[others] != P[v], axis=1)]  # a node on the same point: none
+        if len(others) == 0:
+            return
+        res, on, oe = self._frame
+        span = np.abs(P[others] - P[v]).sum(axis=1) / res
+        ci = np.empty(int(span.sum()) + 8 * len(others), np.int32)  # cells per segment bound
+        cj = np.empty_like(ci)
+        cf = np.empty(len(ci))
+        counts = K.many_segment_cells(res, on, oe, P[v], P[others], ci, cj, cf)
+        t = int(counts.sum())
+        length = np.hypot(*(P[others] - P[v]).T)
+        self._add_edges(
+            np.full(len(others), v, np.int64), others, length, ci[:t], cj[:t], cf[:t], counts
+        )
+
+    def near(self, p: tuple[float, float] | np.ndarray, radius: float) -> np.ndarray:
+        res, on, oe = self._frame
+        return K.near(
+            float(p[0]), float(p[1]), radius, self.r, on, oe, self._bhead, self._bnext, self._G.pos
+        )
 
     def nearest(self, p: tuple[float, float]) -> int:
-        """Nearest node: a k-d tree over the nodes so far, rebuilt as the graph doubles,
-        plus a scan of the nodes added since (a far sample would otherwise scan the hash)."""
-        n = len(self.pos)
-        if self._kd is None or n > 2 * self._kd_n + 64:
-            self._kd = cKDTree(np.asarray(self.pos))
-            self._kd_n = n
-        d, best = self._kd.query(p)
-        for v in range(self._kd_n, n):
-            dv = math.dist(self.pos[v], p)
-            if dv < d:
-                d, best = dv, v
-        return int(best)
+        res, on, oe = self._frame
+        return int(
+            K.nearest(
+                float(p[0]), float(p[1]), self.r, on, oe, self._bhead, self._bnext, self._G.pos
+            )
+        )
 
-    # -- edges -----------------------------------------------------------------------------
-    def _cells_of(self, a: tuple[float, float], b: tuple[float, float]) -> set[tuple[int, int]]:
-        """Every cell the segment crosses (exactly, as `motion_cost` integrates it), so a
-        change in any of them re-evaluates the edge."""
-        pr = self.problem
-        r = pr.resolution_m
-        u0 = ((a[0] - pr.origin_n_m) / r, (a[1] - pr.origin_e_m) / r)
-        u1 = ((b[0] - pr.origin_n_m) / r, (b[1] - pr.origin_e_m) / r)
-        i, j, _ = crossings(u0, u1)
-        return set(zip(i.tolist(), j.tolist(), strict=True)) | {pr.cell(a), pr.cell(b)}
-
-    def _connect(self, u: int, v: int, cost: float) -> None:
-        self.nbrs[u][v] = cost
-        self.nbrs[v][u] = cost
-        key = (min(u, v), max(u, v))
-        for c in self._cells_of(self.pos[u], self.pos[v]):
-            self.edge_cells[c].add(key)
-
-    def _kappa(self, u: int, v: int) -> float:
-        return self.nbrs[u].get(v, INF)
-
-    # -- the priority queue (key = (min(g, lmc), g)) -----------------------------------------
-    def _verify_queue(self, v: int) -> None:
-        heapq.heappush(self.queue, (min(self.g[v], self.lmc[v]), self.g[v], v))
-        self.in_queue.add(v)
-
-    def _pop(self) -> int:
-        while self.queue:
-            _, _, v = heapq.heappop(self.queue)
-            if v in self.in_queue:
-                self.in_queue.discard(v)
-                return v
-        return -1
-
-    def _top_key(self) -> tuple[float, float]:
-        while self.queue and self.queue[0][2] not in self.in_queue:
-            heapq.heappop(self.queue)
-        return (self.queue[0][0], self.queue[0][1]) if self.queue else (INF, INF)
+    def motion_cost(self, a: tuple[float, float], b: tuple[float, float]) -> float:
+        return float(K.segment_cost(self._cost, *self._frame, a[0], a[1], b[0], b[1]))
 
     # -- the algorithm's steps ----------------------------------------------------------------
-    def _make_parent(self, child: int, parent: int) -> None:
-        old = self.parent[child]
-        if old >= 0:
-            self.children[old].discard(child)
-        self.parent[child] = parent
-        if parent >= 0:
-            self.children[parent].add(child)
-
-    def _find_parent(self, v: int, candidates: list[int]) -> None:
-        best, bp = INF, -1
-        for u in candidates:
-            k = self._kappa(v, u)
-            if k + self.lmc[u] < best and self.parent[u] != v:
-                best, bp = k + self.lmc[u], u
-        self.lmc[v] = best
-        self._make_parent(v, bp)
-
     def extend(self, p: tuple[float, float]) -> int | None:
         """Add a node at p, connect it to its neighbours, choose its best parent."""
         i, j = self.problem.cell(p)
         if not self.problem.inside(i, j) or not math.isfinite(self.problem.cost[i, j]):
             return None
-        near = self.near(p, self.r)
-        v = self._add_node(p)
-        for u in near:
-            c = motion_cost(self.problem, p, self.pos[u])
-            if math.isfinite(c):
-                self._connect(u, v, c)
-        if not self.nbrs[v]:
-            return v
-        self._find_parent(v, list(self.nbrs[v]))
-        self.g[v] = self.lmc[v]
+        nbrs = self.near(p, self.r)
+        v = int(self._add_nodes(np.array([p], float))[0])
+        self._connect(v, nbrs)
+        K.find_parent(v, self.goal, self._G)
+        self._G.g[v] = self._G.lmc[v]
         return v
 
-    def _rewire_neighbours(self, v: int) -> None:
-        if self.g[v] - self.lmc[v] > self.eps:
-            self._cull_check(v)
-        for u, k in self.nbrs[v].items():
-            if u == self.parent[v]:
-                continue
-            if self.lmc[u] > k + self.lmc[v] + self.eps:
-                self.lmc[u] = k + self.lmc[v]
-                self._make_parent(u, v)
-                if self.g[u] - self.lmc[u] > self.eps:
-                    self._verify_queue(u)
-
-    def _cull_check(self, v: int) -> None:
-        for u in self.nbrs[v]:
-            if u != self.parent[v] and self.g[u] - self.lmc[u] > self.eps:
-                self._verify_queue(u)
-
-    def _update_lmc(self, v: int) -> None:
-        cands = [u for u in self.nbrs[v] if self.parent[u] != v and math.isfinite(self.lmc[u])]
-        if v == self.goal:
-            return
-        self._find_parent(v, cands)
-
-    def reduce_inconsistency(self, budget_s: float | None = None, settle: bool = False) -> None:
-        """Process inconsistent nodes until the robot's node is consistent (RRT-X), or,
-        with `settle`, until none is left."""
-        t_end = None if budget_s is None else time.perf_counter() + budget_s
-        while True:
-            top = self._top_key()
-            if top == (INF, INF):
-                return
-            bot = self.bot
-            if bot >= 0 and not settle:
-                kb = (min(self.g[bot], self.lmc[bot]), self.g[bot])
-                if not (
-                    top < kb
-                    or self.lmc[bot] != self.g[bot]
-                    or math.isinf(self.g[bot])
-                    or bot in self.in_queue
-                ):
-                    return
-            v = self._pop()
-            if v < 0:
-                return
-            if self.g[v] - self.lmc[v] > self.eps:
-                self._update_lmc(v)
-                self._rewire_neighbours(v)
-            self.g[v] = self.lmc[v]
+    def reduce_inconsistency(self, settle: bool = False, deadline_s: float | None = None) -> bool:
+        """Process inconsistent nodes until the robot's node is consistent (RRT-X), or, with
+        `settle`, until none is left; returns False when the deadline came first."""
+        t_end = None if deadline_s is None else time.perf_counter() + deadline_s
+        while not K.reduce_inconsistency(
+            self.bot, self.goal, settle, self.eps, POPS_PER_CHECK, self._G, self._Q
+        ):
             if t_end is not None and time.perf_counter() > t_end:
-                return
+                return False
+        return True
 
-    def _propagate_descendants(self, orphans: set[int]) -> None:
-        """Orphaned subtrees lose their cost; their neighbours re-enter the queue."""
-        stack = list(orphans)
-        seen = set(orphans)
-        while stack:
-            v = stack.pop()
-            for c in self.children[v]:
-                if c not in seen:
-                    seen.add(c)
-                    stack.append(c)
-        for v in seen:
-            for u in self.nbrs[v]:
-                if u not in seen:
-                    self.g[u] = INF
-                    self._verify_queue(u)
-        for v in seen:
-            self.g[v] = self.lmc[v] = INF
-            if self.parent[v] >= 0:
-                self._make_parent(v, -1)
-            self._verify_queue(v)
+    def _connect_robot(self) -> None:
+        """The robot's node: the near node with the least cost via it, a finite cost-to-goal
+        and a clear segment to it."""
+        cands = self.near(self.robot_ne, self.r * 2)
+        G = self._G
+        d = np.hypot(*(G.pos[cands] - np.asarray(self.robot_ne)).T)
+        order = np.argsort(G.g[cands] + d, kind="stable")
+        self.bot = -1
+        for v in cands[order].tolist():
+            if not math.isfinite(G.g[v]):
+                break  # sorted: the rest are unreachable too
+            if math.isfinite(self.motion_cost(self.robot_ne, tuple(G.pos[v]))):
+                self.bot = v
+                return
 
     # -- batch seeding -----------------------------------------------------------------------
     def seed_lattice(self, step_cells: int = 2) -> None:
         """Add a batch of deterministic samples (Janson et al. 2018: lattice samples keep
         sampling-based planners' guarantees) in one vectorised pass: the centres of a
-        lattice every `step_cells` cells, joined 16-connected with their exact motion
-        costs, and the goal-rooted tree over them from one Dijkstra search. The incremental
-        machinery (queue, rewiring, orphaning, growth) then works on this graph as on any
-        other; only the initial build is batched."""
+        lattice every `step_cells` cells, joined 16-connected (edges through lethal cells
+        kept at inf, so a cleared area regains them), and the goal-rooted tree over them
+        from one Dijkstra search. The incremental machinery (queue, rewiring, orphaning,
+        growth) then works on this graph as on any other; only the initial build is
+        batched."""
         if self.seeded:
             return
         self.seeded = True
@@ -288,102 +292,44 @@ class RRTX:
         res, k = pr.resolution_m, step_cells
         rows, cols = pr.cost.shape
         R, C = rows // k, cols // k
-        # lattice nodes at the centres of cells (k*I + k//2, k*J + k//2), in cell units
-        off = k // 2 + 0.5
-        c = pr.cost.astype(np.float64)
-        node_cell = c[k // 2 : k // 2 + k * R : k, k // 2 : k // 2 + k * C : k][:R, :C]
-        free = np.isfinite(node_cell)
-        ids = np.full((R, C), -1, np.int64)
-        n0 = len(self.pos)
-        ids[free] = np.arange(n0, n0 + int(free.sum()))
-        us, vs, ws, cells, fracs, lens = [], [], [], [], [], []
-        for a, b in LATTICE_MOVES:
-            i_idx, j_idx, frac = crossings((off, off), (off + k * a, off + k * b))
-            length = res * k * math.hypot(a, b)
-            I0, I1 = 0, R - a
-            J0, J1 = max(0, -b), C - max(0, b)
-            if I1 <= I0 or J1 <= J0:
-                continue
-            II, JJ = np.mgrid[I0:I1, J0:J1]
-            total = np.zeros(II.shape)
-            ok = free[II, JJ] & free[II + a, JJ + b]
-            for di, dj, f in zip(i_idx, j_idx, frac, strict=True):
-                ci, cj = k * II + di, k * JJ + dj
-                inside = (ci >= 0) & (ci < rows) & (cj >= 0) & (cj < cols)
-                val = np.where(inside, c[np.clip(ci, 0, rows - 1), np.clip(cj, 0, cols - 1)], INF)
-                ok &= np.isfinite(val)
-                total = total + f * np.where(np.isfinite(val), val, 0.0)
-            sel = ok
-            us.append(ids[II, JJ][sel])
-            vs.append(ids[II + a, JJ + b][sel])
-            ws.append((length * total)[sel])
-            cell_ij = np.stack(
-                [k * II[sel][:, None] + i_idx[None], k * JJ[sel][:, None] + j_idx[None]], axis=2
-            )
-            cells.append(cell_ij)
-            fracs.append(np.repeat(frac[None], int(sel.sum()), axis=0))
-            lens.append(np.full(int(sel.sum()), length))
-        u = np.concatenate(us) if us else np.zeros(0, int)
-        v = np.concatenate(vs) if vs else np.zeros(0, int)
-        w = np.concatenate(ws) if ws else np.zeros(0)
-        II, JJ = np.nonzero(free)
-        nn = (pr.origin_n_m + (k * II + off) * res).tolist()
-        ee = (pr.origin_e_m + (k * JJ + off) * res).tolist()
-        m = len(nn)
-        self.pos.extend(zip(nn, ee, strict=True))
-        self.g.extend([INF] * m)
-        self.lmc.extend([INF] * m)
-        self.parent.extend([-1] * m)
-        if self._children is not None:
-            self._children.extend(set() for _ in range(m))
-        self.nbrs.extend({} for _ in range(m))
-        keys_n = np.floor(np.array(nn) / self.r).astype(int).tolist()
-        keys_e = np.floor(np.array(ee) / self.r).astype(int).tolist()
-        for q, key in enumerate(zip(keys_n, keys_e, strict=True), start=n0):
-            self.hash[key].append(q)
-        for a_, b_, w_ in zip(u.tolist(), v.tolist(), w.tolist(), strict=True):
-            self.nbrs[a_][b_] = w_
-            self.nbrs[b_][a_] = w_
-        self._lat_u, self._lat_v = u, v
-        self._lat_w = w.copy()
-        n_all = len(self.pos)  # the lattice nodes are in already
-        src2, dst2 = np.concatenate([u, v]), np.concatenate([v, u])
-        order = np.lexsort((dst2, src2))
-        self._lat_order = order
-        self._lat_indices = dst2[order]
-        self._lat_indptr = np.searchsorted(src2[order], np.arange(n_all + 1))
-        self._lat_len = np.concatenate(lens) if lens else np.zeros(0)
-        self._lat_range = (n0, n0 + int(free.sum()))
-        self._lat_index_cache = None  # built on the first incremental repair
-        width = max((x.shape[1] for x in cells), default=0)
-        self._lat_cells = (
-            np.concatenate(
-                [np.pad(x, ((0, 0), (0, width - x.shape[1]), (0, 0)), mode="edge") for x in cells]
-            )
-            if cells
-            else np.zeros((0, 0, 2), int)
+        off = k // 2 + 0.5  # lattice nodes at the centres of cells (k I + k // 2, k J + k // 2)
+        II, JJ = np.mgrid[0:R, 0:C]
+        P = np.stack(
+            [pr.origin_n_m + (k * II + off) * res, pr.origin_e_m + (k * JJ + off) * res], -1
         )
-        self._lat_frac = (
-            np.concatenate([np.pad(f, ((0, 0), (0, width - f.shape[1]))) for f in fracs])
-            if fracs
-            else np.zeros((0, 0))
-        )
+        pats = [crossings((off, off), (off + k * a, off + k * b)) for a, b in LATTICE_MOVES]
+        sizes = [max(R - a, 0) * max(C - abs(b), 0) for a, b in LATTICE_MOVES]
+        n_cells = sum(n * len(p[2]) for n, p in zip(sizes, pats, strict=True))
+        # room for the lattice and for growth after it, in one allocation
+        self._reserve(nodes=R * C + 4096, edges=sum(sizes) + 16384, cells=n_cells + 131072)
+        n0 = self.n
+        self._add_nodes(P.reshape(-1, 2))
+        m0 = self.m
+        self.m, self.nc = K.lattice_edges(
+            R, C, k, n0, np.array(LATTICE_MOVES, np.int64),
+            np.concatenate([p[0] for p in pats]).astype(np.int64),
+            np.concatenate([p[1] for p in pats]).astype(np.int64),
+            np.concatenate([p[2] for p in pats]),
+            np.r_[0, np.cumsum([len(p[2]) for p in pats])].astype(np.int64),
+            res, rows, cols, self.m, self.nc, self._G,
+        )  # fmt: skip
+        self._edges_added(m0)
         # the goal (and any node added before) joins the lattice with exact costs
-        for g in range(n0):
-            for q in self.near(self.pos[g], self.r):
-                if q >= n0 and q not in self.nbrs[g]:
-                    cst = motion_cost(pr, self.pos[g], self.pos[q])
-                    if math.isfinite(cst):
-                        self._connect(g, q, cst)
-        self._recompute_tree()
-        self._kd = None
-        self.queue.clear()
-        self.in_queue.clear()
+        for v in range(n0):
+            nb = self.near(tuple(self._G.pos[v]), self.r)
+            self._connect(v, nb[nb >= n0])
+        self._rebuild_tree()
+
+    def _rebuild_tree(self) -> None:
+        """The goal-rooted tree over the whole graph in one Dijkstra search (queue emptied)."""
+        K.dijkstra_tree(self.n, self.goal, self._G)
+        self._Q.size[0] = 0
 
     # -- public ----------------------------------------------------------------------------
     def grow(self, n_samples: int, start_bias: float = 0.1) -> None:
         rows, cols = self.problem.cost.shape
         r = self.problem.resolution_m
+        G = self._G
         for _ in range(n_samples):
             if self.rng.random() < start_bias:
                 target = self.robot_ne
@@ -392,32 +338,18 @@ class RRTX:
                     self.problem.origin_n_m + self.rng.random() * rows * r,
                     self.problem.origin_e_m + self.rng.random() * cols * r,
                 )
-            vn = self.nearest(target)
-            q = self.pos[vn]
+            q = self._G.pos[self.nearest(target)]
             d = math.dist(q, target)
             if d < 1e-9:
                 continue
             t = min(1.0, self.step / d)
             p = (q[0] + (target[0] - q[0]) * t, q[1] + (target[1] - q[1]) * t)
             v = self.extend(p)
-            if v is not None and math.isfinite(self.lmc[v]):
-                self._rewire_neighbours(v)
+            G = self._G
+            if v is not None and math.isfinite(G.lmc[v]):
+                K.rewire_neighbours(v, self.eps, G, self._Q)
                 self.reduce_inconsistency()
         self._connect_robot()
-
-    def _connect_robot(self) -> None:
-        """The robot's node: nearest node with a finite cost and a clear segment to it."""
-        cands = sorted(
-            self.near(self.robot_ne, self.r * 2),
-            key=lambda v: self.g[v] + math.dist(self.pos[v], self.robot_ne),
-        )
-        self.bot = -1
-        for v in cands:
-            if math.isfinite(self.g[v]) and math.isfinite(
-                motion_cost(self.problem, self.robot_ne, self.pos[v])
-            ):
-                self.bot = v
-                break
 
     def solve(self, deadline_s: float = 0.25, batch: int = 200) -> np.ndarray:
         """Anytime: the best path so far (no worse each call). Seeds the lattice on the
@@ -434,7 +366,7 @@ class RRTX:
                 self.grow(batch)
             path = self.path()
             if path is not None:
-                cost = self._cost(path)
+                cost = K.path_cost(self._cost, *self._frame, path)
                 if cost < self.best_cost:
                     self.best_cost, self.best_path = cost, path
                     if self.first_path_s is None:
@@ -445,27 +377,15 @@ class RRTX:
             raise NoPath(f"no path within {deadline_s * 1000:.0f} ms")
         return self.best_path
 
-    def _cost(self, path: np.ndarray) -> float:
-        return float(
-            sum(
-                motion_cost(self.problem, tuple(path[k]), tuple(path[k + 1]))
-                for k in range(len(path) - 1)
-            )
-        )
-
     def tree_path(self) -> np.ndarray | None:
         """Robot -> its node -> parents -> goal, as the tree holds it (no smoothing)."""
-        if self.bot < 0 or not math.isfinite(self.g[self.bot]):
+        G = self._G
+        if self.bot < 0 or not math.isfinite(G.g[self.bot]):
             return None
-        pts = [self.robot_ne]
-        v, guard = self.bot, 0
-        while v >= 0 and guard < len(self.pos):
-            pts.append(self.pos[v])
-            if v == self.goal:
-                return np.array(pts)
-            v = self.parent[v]
-            guard += 1
-        return None
+        chain = K.parent_chain(self.bot, self.goal, G.parent, self.n)
+        if len(chain) == 0:
+            return None
+        return np.vstack([np.asarray(self.robot_ne, float)[None], G.pos[chain]])
 
     def path(self) -> np.ndarray | None:
         """The usable path: the tree's, shortcut, and validated on the current map (None
@@ -474,12 +394,12 @@ class RRTX:
         if raw is None:
             return None
         # drop the nodes inside straight runs first (the same path: a line's cost is the sum
-        # of its pieces'), so the shortcut pass looks at the turns only (4x faster)
+        # of its pieces'), so the shortcut pass looks at the turns only
         d = np.diff(raw, axis=0)
         u = d / np.maximum(np.linalg.norm(d, axis=1), 1e-12)[:, None]
         turn = np.abs(u[1:] - u[:-1]).sum(axis=1) > 1e-9
-        out = shortcut(self.problem, raw[np.r_[True, turn, True]])
-        if not math.isfinite(self._cost(out)):
+        out = K.shortcut(self._cost, *self._frame, raw[np.r_[True, turn, True]], 64)
+        if not math.isfinite(K.path_cost(self._cost, *self._frame, out)):
             return None
         return out
 
@@ -489,208 +409,62 @@ class RRTX:
         self.reduce_inconsistency(settle=True)
 
     def move_robot(self, ne_m: tuple[float, float]) -> None:
+        """The robot moved: its node is the best near one, made consistent."""
         self.robot_ne = ne_m
         self._connect_robot()
+        self.reduce_inconsistency()
+        self._connect_robot()
 
-    def update_costs(self, problem: Problem, window: tuple[int, int, int, int]) -> float:
-        """A new cost map; only edges crossing cells in the changed window are re-evaluated
-        (the seeded lattice's edges vectorised, the grown ones one by one). Few changes are
-        repaired incrementally (RRT-X: orphan the subtrees behind a lethal or dearer edge,
-        rewire through the queue until the robot's node is consistent); many (a mode switch
-        re-inflating the whole map) by one batch recomputation of the goal-rooted tree,
-        which in Python is far faster than a cascade over most of the graph.
+    def update_costs(
+        self, problem: Problem, window: tuple[int, int, int, int], deadline_s: float | None = None
+    ) -> float:
+        """A new cost map (same frame); only edges crossing cells in the changed window are
+        re-evaluated. Few changes are repaired incrementally (RRT-X: orphan the subtrees
+        behind a lethal or dearer edge, rewire through the queue until the robot's node is
+        consistent); many (a mode switch re-inflating the whole map) by one Dijkstra
+        rebuild of the goal-rooted tree, cheaper than a cascade over most of the graph.
         Returns the repair time in seconds."""
         t0 = time.perf_counter()
-        self.problem = problem
-        i0, i1, j0, j1 = window
-        lat_k, lat_w = self._lattice_changes(window)
-        changes = list(
-            zip(
-                self._lat_u[lat_k].tolist(),
-                self._lat_v[lat_k].tolist(),
-                lat_w.tolist(),
-                strict=True,
+        if (
+            problem.cost.shape != self.problem.cost.shape
+            or (
+                problem.resolution_m,
+                problem.origin_n_m,
+                problem.origin_e_m,
             )
-        )
-        others: set[tuple[int, int]] = set()
-        if (i1 - i0) * (j1 - j0) > len(self.edge_cells):
-            for (i, j), es in self.edge_cells.items():
-                if i0 <= i < i1 and j0 <= j < j1:
-                    others |= es
+            != self._frame
+        ):
+            raise ValueError("update_costs: the new map must keep the graph's frame and shape")
+        self._set_problem(problem)
+        i0, i1, j0, j1 = window
+        ids, ws = K.changed_edges(self._cost, self.m, i0, i1, j0, j1, self._G)
+        if len(ids) > self.batch_repair_edges:
+            self._G.ew[ids] = ws
+            self._rebuild_tree()
         else:
-            for i in range(i0, i1):
-                for j in range(j0, j1):
-                    others |= self.edge_cells.get((i, j), set())
-        for u, v in others:
-            c = motion_cost(problem, self.pos[u], self.pos[v])
-            if c != self.nbrs[u].get(v, INF):
-                changes.append((u, v, c))
-        dead = self._nodes_in_lethal(problem, window)
-        if len(changes) + 16 * len(dead) > self.batch_repair_edges:
-            self._lat_w[lat_k] = lat_w
-            nb = self.nbrs
-            for u, v, c in changes:  # lattice ones first, then grown ones
-                if c == INF:
-                    nb[u].pop(v, None)
-                    nb[v].pop(u, None)
-                else:
-                    nb[u][v] = nb[v][u] = c
-            if dead:
-                gone = np.isin(self._lat_u, dead) | np.isin(self._lat_v, dead)
-                self._lat_w[gone] = INF
-            for v in dead:
-                for u in list(nb[v]):
-                    nb[u].pop(v, None)
-                nb[v].clear()
-            self._recompute_tree()
-        else:
-            orphans: set[int] = set()
-            for u, v, c in changes:
-                self._apply_edge(u, v, c, orphans)
-            for v in dead:
-                for u in list(self.nbrs[v]):
-                    self._set_edge(u, v, INF)
-                    if self.parent[u] == v:
-                        orphans.add(u)
-                orphans.add(v)
-            if orphans:
-                self._propagate_descendants(orphans)
-            for v in list(self.in_queue):
-                if v not in orphans and self.g[v] - self.lmc[v] > self.eps:
-                    self._update_lmc(v)
+            K.apply_changes(self.n, ids, ws, self.goal, self.eps, self._G, self._Q)
             self._connect_robot()
-            self.reduce_inconsistency()
+            left = None if deadline_s is None else deadline_s - (time.perf_counter() - t0)
+            self.reduce_inconsistency(deadline_s=left)
         self._connect_robot()
         self.best_cost, self.best_path = INF, None
         return time.perf_counter() - t0
 
-    batch_repair_edges = 400
 
-    @property
-    def _lat_index(self) -> dict[tuple[int, int], int]:
-        """(u, v) -> lattice edge number (u < v by construction: ids grow row-major)."""
-        if self._lat_index_cache is None:
-            keys = zip(self._lat_u.tolist(), self._lat_v.tolist(), strict=True)
-            self._lat_index_cache = dict(zip(keys, range(len(self._lat_u)), strict=True))
-        return self._lat_index_cache
-
-    def _set_edge(self, u: int, v: int, c: float) -> None:
-        if math.isinf(c):
-            self.nbrs[u].pop(v, None)
-            self.nbrs[v].pop(u, None)
-        else:
-            self.nbrs[u][v] = self.nbrs[v][u] = c
-        k = self._lat_index.get((min(u, v), max(u, v)))
-        if k is not None:
-            self._lat_w[k] = c
-
-    def _apply_edge(self, u: int, v: int, c: float, orphans: set[int]) -> None:
-        """One edge's new cost, the incremental way."""
-        old = self.nbrs[u].get(v, INF)
-        self._set_edge(u, v, c)
-        if math.isinf(c):
-            if self.parent[u] == v:
-                orphans.add(u)
-            if self.parent[v] == u:
-                orphans.add(v)
-            return
-        for a, b in ((u, v), (v, u)):
-            if self.parent[a] == b and c > old:
-                orphans.add(a)  # dearer parent edge: its subtree's costs are stale
-            elif self.lmc[a] > c + self.lmc[b]:
-                self._update_lmc(a)
-                self._verify_queue(a)
-
-    def _nodes_in_lethal(self, problem: Problem, window: tuple[int, int, int, int]) -> list[int]:
-        i0, i1, j0, j1 = window
-        if len(self._pos_arr) != len(self.pos):
-            self._pos_arr = np.asarray(self.pos)
-        P = self._pos_arr
-        ci = np.floor((P[:, 0] - problem.origin_n_m) / problem.resolution_m).astype(int)
-        cj = np.floor((P[:, 1] - problem.origin_e_m) / problem.resolution_m).astype(int)
-        inw = (ci >= i0) & (ci < i1) & (cj >= j0) & (cj < j1)
-        rows, cols = problem.cost.shape
-        cin = np.clip(ci, 0, rows - 1), np.clip(cj, 0, cols - 1)
-        out: list[int] = np.flatnonzero(inw & ~np.isfinite(problem.cost[cin])).tolist()
-        return out
-
-    def _lattice_changes(self, window: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray]:
-        """The seeded lattice edges crossing `window` whose exact cost changed, vectorised:
-        (edge numbers, new costs)."""
-        if len(self._lat_u) == 0:
-            return np.zeros(0, int), np.zeros(0)
-        i0, i1, j0, j1 = window
-        ci, cj = self._lat_cells[:, :, 0], self._lat_cells[:, :, 1]
-        rows, cols = self.problem.cost.shape
-        if (i0, j0) == (0, 0) and i1 >= rows and j1 >= cols:
-            hit = np.arange(len(self._lat_u))
-        else:
-            # edges reach at most 2 lattice steps from their first cell: prefilter on it
-            reach = 2 * self.lattice_step + 1
-            f0, f1 = ci[:, 0], cj[:, 0]
-            near = np.flatnonzero(
-                (f0 >= i0 - reach) & (f0 < i1 + reach) & (f1 >= j0 - reach) & (f1 < j1 + reach)
-            )
-            si, sj = ci[near], cj[near]
-            inside = ((si >= i0) & (si < i1) & (sj >= j0) & (sj < j1)).any(axis=1)
-            hit = near[inside]
-        if len(hit) == 0:
-            return np.zeros(0, int), np.zeros(0)
-        hi, hj = ci[hit], cj[hit]  # lattice cells lie inside the map by construction
-        val = self.problem.cost[hi, hj].astype(np.float64)
-        frac = self._lat_frac[hit]
-        used = frac > 0
-        fin = np.isfinite(val)
-        bad = (used & ~fin).any(axis=1)
-        w = self._lat_len[hit] * (frac * np.where(fin, val, 0.0)).sum(axis=1)
-        w[bad] = INF
-        moved = np.flatnonzero(w != self._lat_w[hit])
-        return hit[moved], w[moved]
-
-    def _recompute_tree(self) -> None:
-        """The goal-rooted tree over the whole current graph in one Dijkstra search: the
-        lattice's edges from a compressed-row layout built once at seeding (only the
-        weights are refreshed), the other nodes' edges added from their neighbour sets."""
-        n = len(self.pos)
-        w2 = np.concatenate([self._lat_w, self._lat_w])[self._lat_order]
-        data = np.where(np.isfinite(w2), w2, BLOCKED)
-        indptr = self._lat_indptr
-        if len(indptr) - 1 < n:
-            indptr = np.concatenate([indptr, np.full(n + 1 - len(indptr), indptr[-1])])
-        graph = csr_matrix((data, self._lat_indices, indptr), shape=(n, n))
-        src: list[int] = []
-        dst: list[int] = []
-        wt: list[float] = []
-        lo, hi = self._lat_range
-        for a in range(n):
-            if lo <= a < hi:
-                continue  # lattice nodes: their lattice edges are in the layout
-            for b, c in self.nbrs[a].items():
-                if b < a and not lo <= b < hi:
-                    continue  # added from b already (the matrix would sum the two)
-                src += [a, b]
-                dst += [b, a]
-                wt += [c, c]
-        if src:
-            graph = graph + csr_matrix((wt, (src, dst)), shape=(n, n))
-        dist, pred = dijkstra(graph, indices=self.goal, return_predecessors=True, limit=BLOCKED / 2)
-        self.g = dist.tolist()
-        self.lmc = list(self.g)
-        self.parent = [int(x) if x >= 0 else -1 for x in pred.tolist()]
-        self._children = None  # rebuilt from the parents when next needed
-        self.queue.clear()
-        self.in_queue.clear()
-
-    @property
-    def children(self) -> list[set[int]]:
-        if self._children is None:
-            kids: list[set[int]] = [set() for _ in range(len(self.parent))]
-            for ch, par in enumerate(self.parent):
-                if par >= 0:
-                    kids[par].add(ch)
-            self._children = kids
-        return self._children
-
-    @children.setter
-    def children(self, value: list[set[int]]) -> None:
-        self._children = value
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel on a tiny map, so the first real
+    plan pays no compilation: the agent calls it before take-off, benchmarks before timing."""
+    cost = np.ones((24, 24), np.float32)
+    cost[8:16, 11:13] = np.inf
+    pr = Problem(cost, 0.25, 0.0, 0.0, (1.0, 1.0), (5.0, 5.0))
+    for step, batch in ((2, 10**9), (0, 0)):
+        rr = RRTX(pr, seed=0, lattice_step=step)
+        rr.batch_repair_edges = batch
+        rr.solve(1.0)
+        c2 = cost.copy()
+        c2[2:6, 2:6] = np.inf
+        c2[1:3, 1:3] = 1.0
+        rr.update_costs(Problem(c2, 0.25, 0.0, 0.0, (1.0, 1.0), (5.0, 5.0)), (2, 6, 2, 6))
+        rr.move_robot((1.2, 1.1))
+        rr.path()
+        rr.settle()

@@ -22,14 +22,17 @@ def problem() -> Problem:
 
 def check_invariants(rr: RRTX, pr: Problem) -> None:
     rr.settle()
-    for v in range(len(rr.pos)):
-        par = rr.parent[v]
-        if par >= 0 and math.isfinite(rr.lmc[v]):
-            # every node's cost is consistent with its parent's
-            assert rr.lmc[v] == pytest.approx(rr.nbrs[v][par] + rr.lmc[par], abs=1e-6)
-        for u in rr.nbrs[v]:
-            # no edge through lethal cells
-            assert math.isfinite(motion_cost(pr, rr.pos[v], rr.pos[u]))
+    u, v, w = rr.edges()
+    cost = {(int(a), int(b)): c for a, b, c in zip(u, v, w, strict=True)}
+    cost.update({(b, a): c for (a, b), c in list(cost.items())})
+    for a, b in cost:
+        # no edge through lethal cells
+        assert math.isfinite(motion_cost(pr, tuple(rr.pos[a]), tuple(rr.pos[b])))
+    for x in range(len(rr.pos)):
+        par = int(rr.parent[x])
+        if par >= 0 and math.isfinite(rr.lmc[x]):
+            # every node's cost is consistent with its parent's, over an edge of the graph
+            assert rr.lmc[x] == pytest.approx(cost[(x, par)] + rr.lmc[par], abs=1e-6)
 
 
 @pytest.mark.parametrize("step", [2, 0])
@@ -112,3 +115,24 @@ def test_repair_after_costs_rise_without_lethal_cells(kind: str):
     rr.update_costs(pr2, window)
     check_invariants(rr, pr2)
     assert rr.path() is not None
+
+
+def test_a_robot_moving_into_a_stale_region_gets_a_consistent_node():
+    """The cascade stops once the robot's node is consistent; a move to where costs are still
+    stale (orphaned, not yet re-costed) must finish the work first, or the robot has no
+    node with a cost and no path."""
+    pr = problem()
+    rr = RRTX(pr, seed=0)
+    rr.batch_repair_edges = 10**9  # the cascade, not the batch rebuild
+    rr.solve(0.3)
+    rr.move_robot((15.0, 24.0))  # beside the goal: its key is the smallest
+    cost = pr.cost.copy()
+    cost[:, 88:100] *= 3.0  # a dearer band between the goal and everything west of it
+    pr2 = Problem(cost, pr.resolution_m, 0.0, 0.0, (15.0, 24.0), pr.goal_ne_m)
+    rr.update_costs(pr2, (0, 120, 88, 100))
+    rr.move_robot((15.0, 4.0))  # back west, behind the band
+    path = rr.path()
+    assert path is not None and tuple(path[0]) == (15.0, 4.0)
+    g_bot = float(rr.g[rr.bot])
+    rr.settle()
+    assert g_bot == pytest.approx(float(rr.g[rr.bot]), rel=1e-9)

@@ -81,25 +81,33 @@ def _apply(cost: np.ndarray, terrain: np.ndarray, op: tuple[str, int, int, int])
     return new
 
 
+def _stored(rr: RRTX) -> dict[tuple[int, int], float]:
+    """The graph's edges now, (u, v) with u < v -> cost; each pair at most once."""
+    u, v, w = rr.edges()
+    out: dict[tuple[int, int], float] = {}
+    for a, b, c in zip(u.tolist(), v.tolist(), w.tolist(), strict=True):
+        key = (min(a, b), max(a, b))
+        assert key not in out, f"a duplicate edge {key}"
+        out[key] = c
+    return out
+
+
 def _fresh_dijkstra(rr: RRTX) -> np.ndarray:
     n = len(rr.pos)
-    src, dst, w = [], [], []
-    for u in range(n):
-        for v, c in rr.nbrs[u].items():
-            src.append(u)
-            dst.append(v)
-            w.append(c)
+    e = _stored(rr)
+    src = [a for a, _ in e] + [b for _, b in e]
+    dst = [b for _, b in e] + [a for a, _ in e]
+    w = list(e.values()) * 2
     g = csr_matrix((w, (src, dst)), shape=(n, n))
     assert g.nnz == len(w), "a duplicate edge"
     return np.asarray(dijkstra(g, indices=rr.goal))
 
 
 def _check_graph(rr: RRTX, pr: Problem, ever: set[tuple[int, int]]) -> None:
-    stored = {(u, v) for u in range(len(rr.pos)) for v in rr.nbrs[u] if u < v}
-    for u, v in stored | ever:
-        exact = motion_cost(pr, rr.pos[u], rr.pos[v])
-        c = rr.nbrs[u].get(v)
-        assert rr.nbrs[v].get(u) == c, "asymmetric edge"
+    stored = _stored(rr)
+    for u, v in set(stored) | ever:
+        exact = motion_cost(pr, tuple(rr.pos[u]), tuple(rr.pos[v]))
+        c = stored.get((u, v))
         if not math.isfinite(exact):
             assert c is None, f"edge {u}-{v} crosses a lethal cell"
         else:  # an edge known once and free now is stored, at its cost now
@@ -112,7 +120,7 @@ def _check_path(rr: RRTX, pr: Problem, dist: np.ndarray) -> None:
     reachable = [
         v
         for v in rr.near(rr.robot_ne, rr.r * 2)
-        if math.isfinite(dist[v]) and math.isfinite(motion_cost(pr, rr.robot_ne, rr.pos[v]))
+        if math.isfinite(dist[v]) and math.isfinite(motion_cost(pr, rr.robot_ne, tuple(rr.pos[v])))
     ]
     if not reachable:
         assert path is None
@@ -161,7 +169,7 @@ def test_every_variant_matches_a_fresh_search_after_any_updates(
         rr._connect_robot()
     else:
         rr.grow(150)
-    ever = {(u, v) for u in range(len(rr.pos)) for v in rr.nbrs[u] if u < v}
+    ever = set(_stored(rr))
     robot = START
     for op in ops:
         if op[0] == "move":
