@@ -58,7 +58,8 @@ class ColorSegmenter:
             c = self.palette[lab]
             ch, cs, cv = c.hsv
             dh = np.abs(hh - ch)
-            dh = np.minimum(dh, 180 - dh) / c.hue_spread if c.hue_spread < 90 else 0.0
+            # a spread of 90 or more: any hue (grey, white), so hue adds no distance
+            dh = np.minimum(dh, 180 - dh) / c.hue_spread if c.hue_spread < 90 else 0.0 * dh
             d2 = dh**2 + ((ss - cs) / c.sat_spread) ** 2 + ((vv - cv) / c.val_spread) ** 2
             lut[..., k] = np.exp(-0.5 * d2)
         total = lut.sum(axis=3, keepdims=True)
