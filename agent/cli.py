@@ -234,6 +234,32 @@ def bench_render(
     _echo_result(res, json_out)
 
 
+@bench_app.command("replan")
+def bench_replan(
+    seeds: Annotated[str, typer.Option(help="seeds, e.g. 0-9 or 1,4,7")] = "0-9",
+    scenarios: Annotated[str, typer.Option(help="comma-separated scenarios")] = "paper,stress",
+    json_out: Annotated[bool, typer.Option("--json", help="print JSON")] = False,
+) -> None:
+    """Replan latency in lockstep flights (compute charged): RRT-X against the grid planner
+    on the same scenarios and seeds."""
+    from bench import replan
+
+    try:
+        if "-" in seeds:
+            a, b = (int(x) for x in seeds.split("-", 1))
+            seed_list = list(range(a, b + 1))
+        else:
+            seed_list = [int(x) for x in seeds.split(",")]
+        if not seed_list or min(seed_list) < 0:
+            raise ValueError("empty or negative")
+    except ValueError as e:
+        raise _fail(ValueError(f"--seeds: expected A-B or a list like 1,4,7 ({e})")) from None
+    res = replan.run(seed_list, tuple(s.strip() for s in scenarios.split(",") if s.strip()))
+    if not json_out:
+        res = {k: v for k, v in res.items() if k != "flights"}
+    _echo_result(res, json_out)
+
+
 @bench_app.command("lockstep")
 def bench_lockstep(
     scenario: Annotated[str, typer.Option(help="scenario name or file")] = "paper",

@@ -129,6 +129,9 @@ class ModesConfig(_Section):
 
 
 class PlanningConfig(_Section):
+    # rrtx: one persistent RRT-X over the whole map, repaired each round (grid: fallback);
+    # grid: the 16-connected grid planner from scratch each round on the cropped map
+    planner: Literal["rrtx", "grid"] = "rrtx"
     screen: bool = True  # screen candidates against the hard STL specs before flying them
     deadline_s: Positive = 5.0  # a plan not ready by then counts as failed
     retry_s: Positive = 20.0  # failed plans are retried (hovering) this long, then land

@@ -29,7 +29,9 @@ from .logs import get_logger
 from .mission.machine import MissionState, phase_name
 from .modes import NORMAL
 from .pilot import Pilot, PilotConfig
-from .planning.problem import PlanningError
+from .planning import rrtx
+from .planning.grid_planner import GridPlanner
+from .planning.problem import Planner, PlanningError
 from .planning.route import (
     HiddenSigns,
     Route,
@@ -38,6 +40,7 @@ from .planning.route import (
     pause_s,
     plan_route,
 )
+from .planning.tree_planner import TreePlanner
 from .record_sink import RecordSink
 from .rules import RuleSet
 from .signals import SIGNAL_NAMES as SIGNALS
@@ -65,6 +68,7 @@ class FlightParams:
     arrive_m: float
     offload: bool
     speed_error_fraction: float = 0.0
+    planner: str = "rrtx"
 
     @staticmethod
     def of(cfg: AgentConfig, opt: Any) -> FlightParams:
@@ -78,7 +82,19 @@ class FlightParams:
             opt.arrive_m,
             opt.offload,
             cfg.vehicle.speed_error_fraction,
+            cfg.planning.planner,
         )
+
+
+def make_planner(name: str, world: WorldModel) -> Planner:
+    """The planning worker's planner, one for the flight: the persistent RRT-X over the
+    world model's map (its kernels compiled here, before take-off, not in the first plan)
+    or the grid planner."""
+    if name == "grid":
+        return GridPlanner(16)
+    rrtx.warm_up()
+    g = world.grid
+    return TreePlanner(((g.rows, g.cols), g.resolution_m, g.origin_n_m, g.origin_e_m))
 
 
 def _history_len(rules: RuleSet, p: FlightParams) -> int:
@@ -117,6 +133,7 @@ class Flight:
         self.truth = truth
         self.true_state = true_state
         self.world = WorldModel(cfg, rules, NORMAL)
+        self.planner = make_planner(self.p.planner, self.world)
         self.shield = Shield(
             ShieldLimits.for_vehicle(
                 rules.modes[NORMAL].speed_limit_kph, self.p.speed_error_fraction
@@ -157,6 +174,8 @@ class Flight:
         self.mode_switches: list[dict[str, Any]] = []
         self._jobs: set[asyncio.Task[None]] = set()
         self.goal_ne_m: tuple[float, float] | None = None  # of the latest plan request
+        # route id -> (request time, reason, planner) of the plans ready, not yet flown
+        self._requested: dict[int, tuple[float, str, str]] = {}
         self.rule_ids = sorted(
             {s.rule_id for m in rules.modes.values() for s in (*m.specs, *m.soft)}
         )
@@ -218,6 +237,11 @@ class Flight:
 
     def _fly(self, route: Route) -> None:
         t0 = self.clock.now()
+        req = self._requested.pop(id(route), None)
+        self._requested.clear()  # routes of requests that never flew
+        if req is not None:
+            # replan latency: from the request (the trigger) to its route flying
+            self.publish("route_flying", reason=req[1], latency_s=t0 - req[0], planner=req[2])
         self.route = route
         self.pilot.follow(route.trajectory, t0)
         if self.monitors is not None:
@@ -247,6 +271,7 @@ class Flight:
         """Plan on a snapshot of the belief; the result is a `PlanReady`/`PlanFailed` event
         for the request's id (a late result of an old request is discarded by the mission)."""
         self.goal_ne_m = s.goal_ne_m
+        t_req = self.clock.now()
         est = self.pilot.estimate()
         # the new route starts where and at the speed the vehicle will be: no stop and
         # restart (e.g. on a sidewalk band)
@@ -262,7 +287,8 @@ class Flight:
                 self.post(M.PlanFailed(a.plan_id, err or "planning failed"))
                 return
             self.signs_planned = tuple(HiddenSigns(view, served, 1.5).stop_signs)
-            self._record_plan(route, a, ms)
+            how = self._record_plan(route, a, ms)
+            self._requested[id(route)] = (t_req, a.reason, how)
             self.post(M.PlanReady(a.plan_id, a.mode, route))
 
         if not self.p.offload:
@@ -324,22 +350,26 @@ class Flight:
         settings = self._route_settings(mode_name, vel, self.pause_left_s(mode_name))
         origin = (cm.spec.origin_n_m, cm.spec.origin_e_m)
         screen = self.p.screen
+        planner = self.planner
 
         def job() -> Route:
             return plan_route(
                 cm.cost, cm.spec.resolution_m, origin, view, mode, start, goal, settings,
-                served, screen=screen, history=history,
+                served, planner=planner, screen=screen, history=history,
             )  # fmt: skip
 
         return job
 
-    def _record_plan(self, route: Route, a: M.Plan, plan_ms: float) -> None:
+    def _record_plan(self, route: Route, a: M.Plan, plan_ms: float) -> str:
+        """Publish and record the plan; returns how the planner found its last path."""
         res = route.screening
+        how = getattr(self.planner, "last", "") or self.planner.name
         self.publish(
             "replan" if a.reason != "initial" else "plan",
             reason=a.reason,
             mode=a.mode,
             plan_ms=round(plan_ms, 1),
+            planner=how,
             candidates=len(res.candidates),
             rounds=res.rounds,
             escape=route.escape,
@@ -357,6 +387,7 @@ class Flight:
             for c in res.candidates
         ]
         self.sink.plan(self.clock.now(), a.reason, a.mode, cands)
+        return how
 
     # -- modes -----------------------------------------------------------------------------
     async def _switch(self, a: M.SwitchMode) -> None:

@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -106,13 +106,69 @@ class SignalDeriver:
 def signals_along(
     traj: Trajectory, view: MapView, params: SignalParams | None = None
 ) -> dict[str, np.ndarray]:
-    """The signals at every sample of a planned trajectory."""
-    d = SignalDeriver(view, params)
-    rows = [
-        d.step(float(p[0]), float(p[1]), float(v[0]), float(v[1]))
-        for p, v in zip(traj.pos_ne_m, traj.vel_ne_m_s, strict=True)
-    ]
-    return {k: np.array([r[k] for r in rows]) for k in (rows[0] if rows else {})}
+    """The signals at every sample of a planned trajectory: the same values as stepping a
+    `SignalDeriver` along it, read for all samples at once where the view can (a view with
+    `dist_o_m_many`, `label_probability_many` and, where it has `seen`, `seen_many`)."""
+    if not hasattr(view, "dist_o_m_many"):
+        d = SignalDeriver(view, params)
+        rows = [
+            d.step(float(p[0]), float(p[1]), float(v[0]), float(v[1]))
+            for p, v in zip(traj.pos_ne_m, traj.vel_ne_m_s, strict=True)
+        ]
+        return {k: np.array([r[k] for r in rows]) for k in (rows[0] if rows else {})}
+    p = params or SignalParams()
+    pos, vel = np.asarray(traj.pos_ne_m, float), np.asarray(traj.vel_ne_m_s, float)
+    if not len(pos):
+        return {}
+    n, e = pos[:, 0], pos[:, 1]
+    many: Any = view
+    # math.hypot as the deriver's (numpy's differs in the last bit)
+    speed = np.array([math.hypot(a, b) for a, b in vel.tolist()]) * KPH_PER_M_S
+    out = {"speed_kph": speed, "dist_o_m": np.minimum(many.dist_o_m_many(n, e), MAX_DIST_O_M)}
+    seen = many.seen_many(n, e) if p.hold_unseen and hasattr(view, "seen") else None
+    for lab in p.labels:
+        val = np.asarray(many.label_probability_many(lab, n, e), float)
+        out[lab] = val if seen is None else _held(val, seen)
+    out["stop_obs"], out["at_stop"] = _stop_signals(pos, vel, speed, view.stop_signs, p)
+    return out
+
+
+def _held(val: np.ndarray, seen: np.ndarray) -> np.ndarray:
+    """Each unseen sample reads the last seen one before it (its own value before any)."""
+    idx = np.maximum.accumulate(np.where(seen, np.arange(len(val)), -1))
+    return np.where(seen | (idx < 0), val, val[np.maximum(idx, 0)])
+
+
+def _stop_signals(
+    pos: np.ndarray,
+    vel: np.ndarray,
+    speed_kph: np.ndarray,
+    signs: Sequence[tuple[float, float]],
+    p: SignalParams,
+) -> tuple[np.ndarray, np.ndarray]:
+    """`stop_obs` and `at_stop` as `SignalDeriver.step` derives them, sample by sample (a
+    sign is served where the vehicle stops at it), over the samples near a sign only."""
+    k_n = len(pos)
+    stop_obs, at_stop = np.zeros(k_n), np.zeros(k_n)
+    if not len(signs):
+        return stop_obs, at_stop
+    s = np.asarray(signs, float)
+    d = np.hypot(s[None, :, 0] - pos[:, None, 0], s[None, :, 1] - pos[:, None, 1])
+    near = np.flatnonzero((d <= max(p.approach_m, p.at_stop_m)).any(axis=1))
+    served: list[tuple[float, float]] = []
+    r = 1.5 * p.at_stop_m
+    for k in near.tolist():
+        for q, (sn, se) in enumerate(signs):
+            if any(math.hypot(sn - a, se - b) <= r for a, b in served):
+                continue
+            dk = float(d[k, q])
+            ahead = (sn - pos[k, 0]) * vel[k, 0] + (se - pos[k, 1]) * vel[k, 1] >= 0
+            if dk <= p.approach_m and (ahead or speed_kph[k] < p.stopped_kph * 5):
+                stop_obs[k] = 1.0
+            if dk <= p.at_stop_m and speed_kph[k] < p.stopped_kph:
+                at_stop[k] = 1.0
+                served.append((sn, se))
+    return stop_obs, at_stop
 
 
 def held_labels(
@@ -126,14 +182,18 @@ def held_labels(
     if seen_at is None:
         return sig
     out = dict(sig)
+    many = getattr(view, "seen_many", None)
     for lab in p.labels:
         if lab not in sig:
             continue
         col = np.asarray(sig[lab], float).copy()
-        last: float | None = None
         # `sig` may start later than the trajectory (a route that starts by leaving the
         # buffer is judged from when it is out): its samples are the trajectory's last ones
         pos = traj.pos_ne_m[len(traj.pos_ne_m) - len(col) :]
+        if many is not None:
+            out[lab] = _held(col, np.asarray(many(pos[:, 0], pos[:, 1]), bool))
+            continue
+        last: float | None = None
         for k, (n, e) in enumerate(pos):
             if seen_at(float(n), float(e)):
                 last = float(col[k])

@@ -57,6 +57,7 @@ modes:
   auto_switch: true         # false: never switch automatically (a "normal only" baseline)
 
 planning:
+  planner: rrtx             # rrtx: one RRT-X tree repaired each round (grid planner as fallback); grid
   screen: true              # screen every candidate against the hard STL specs before flying
   deadline_s: 5.0           # a plan not ready by then counts as failed (retried, hovering)
   retry_s: 20.0             # failed plans are retried this long, then the vehicle lands

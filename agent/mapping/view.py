@@ -7,6 +7,7 @@ from collections.abc import Sequence
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
+from scipy import ndimage
 
 from .costmap import CostMap, stop_signs
 from .semantic import SemanticGrid
@@ -59,6 +60,56 @@ class BeliefView:
         i, j = self.grid.spec.cell_of(north_m, east_m)
         inside = 0 <= i < self.grid.spec.rows and 0 <= j < self.grid.spec.cols
         return bool(inside and self.grid.weight[i, j] > 0)
+
+    # -- the same reads for many points at once (`signals.signals_along`) ------------------
+    def _cells(self, north_m: np.ndarray, east_m: np.ndarray) -> tuple[np.ndarray, ...]:
+        spec = self.grid.spec
+        i = np.floor((np.asarray(north_m, float) - spec.origin_n_m) / spec.resolution_m)
+        j = np.floor((np.asarray(east_m, float) - spec.origin_e_m) / spec.resolution_m)
+        inside = (i >= 0) & (i < spec.rows) & (j >= 0) & (j < spec.cols)
+        return i.astype(np.int64), j.astype(np.int64), inside
+
+    def dist_o_m_many(self, north_m: np.ndarray, east_m: np.ndarray) -> np.ndarray:
+        return np.asarray(self.costmap.dist_o_at(north_m, east_m), float)
+
+    def seen_many(self, north_m: np.ndarray, east_m: np.ndarray) -> np.ndarray:
+        i, j, inside = self._cells(north_m, east_m)
+        out = np.zeros(len(i), bool)
+        out[inside] = self.grid.weight[i[inside], j[inside]] > 0
+        return out
+
+    def label_probability_many(
+        self, label: str, north_m: np.ndarray, east_m: np.ndarray
+    ) -> np.ndarray:
+        """`label_probability` at every point: the closing computed once over the box the
+        points span (plus the window's reach), the same values as cell by cell."""
+        i, j, inside = self._cells(north_m, east_m)
+        out = np.zeros(len(i), float)
+        if label not in self.grid.labels or not inside.any():
+            return out
+        grid, h = self.grid, HOLE_FILL_CELLS // 2
+        ii, jj = i[inside], j[inside]
+        # the layer (unseen cells and beyond the grid 0) over the points' box plus the
+        # closing's reach (2h): values near the box's edge are wrong but never read
+        r0, r1 = int(ii.min()) - 2 * h, int(ii.max()) + 2 * h + 1
+        c0, c1 = int(jj.min()) - 2 * h, int(jj.max()) + 2 * h + 1
+        ga, gb = max(r0, 0), min(r1, grid.spec.rows)
+        gc, gd = max(c0, 0), min(c1, grid.spec.cols)
+        box = np.zeros((r1 - r0, c1 - c0), np.float32)
+        known = grid.weight[ga:gb, gc:gd] > 0
+        box[ga - r0 : gb - r0, gc - c0 : gd - c0] = np.where(
+            known, grid.probs[ga:gb, gc:gd, grid.index(label)], 0.0
+        )
+        closed = ndimage.minimum_filter(
+            ndimage.maximum_filter(box, size=2 * h + 1, mode="constant", cval=0.0),
+            size=2 * h + 1,
+            mode="constant",
+            cval=0.0,
+        )
+        vals = closed[ii - r0, jj - c0].astype(float)
+        vals[~(grid.weight[ii, jj] > 0)] = 0.0
+        out[inside] = vals
+        return out
 
     @property
     def stop_signs(self) -> Sequence[tuple[float, float]]:

@@ -61,6 +61,7 @@ def lattice(cost: np.ndarray, resolution_m: float, connectivity: int = 16) -> cs
 
 class GridPlanner:
     name = "grid"
+    whole_map = False  # a round crops the map around start and goal: time grows with area
 
     def __init__(self, connectivity: int = 16, shortcut: bool = True) -> None:
         if connectivity not in (8, 16):

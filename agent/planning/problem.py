@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -129,3 +130,12 @@ def crop(problem: Problem, points: np.ndarray, margin_m: float) -> Problem:
         problem.start_ne_m,
         problem.goal_ne_m,
     )
+
+
+class Planner(Protocol):
+    """What screening and a planning round need of a planner (`GridPlanner`, `TreePlanner`)."""
+
+    name: str
+    whole_map: bool  # it wants the uncropped map (a persistent tree spans it once)
+
+    def solve(self, problem: Problem, deadline_s: float | None = None) -> np.ndarray: ...

@@ -1,12 +1,13 @@
 """One planning round as the runtime does it (pure): the active mode's cost map and belief
 -> a screened, time-parameterised route from the current position to the goal.
 
-The problem is cropped to the box around start and goal plus a margin (planning time grows
-with the area, the route rarely needs more), planned with the 16-connected grid planner,
-given full stops at the stop signs not yet served, and screened against the mode's hard
-specs (`Screener`: segment repair, escalation, typed failure). A start inside the buffer
-(the vehicle was near an obstacle when the buffer grew, e.g. at a mode switch) first
-escapes straight to the nearest free cell.
+The planner is the runtime's persistent RRT-X (`TreePlanner`, over the whole map: the tree
+is repaired from round to round) or the 16-connected grid planner, for which the problem is
+cropped to the box around start and goal plus a margin (its time grows with the area, the
+route rarely needs more). The path is given full stops at the stop signs not yet served, and
+screened against the mode's hard specs (`Screener`: segment repair, escalation, typed
+failure). A start inside the buffer (the vehicle was near an obstacle when the buffer grew,
+e.g. at a mode switch) first escapes straight to the nearest free cell.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from scipy import ndimage
 from ..rules import ModeRules
 from ..signals import OPTIMISTIC, MapView, held_labels, signals_along
 from .grid_planner import GridPlanner
-from .problem import Problem, StartInLethal, crop
+from .problem import Planner, Problem, StartInLethal, crop
 from .screening import Screener, ScreeningResult
 from .trajectory import Trajectory, parameterise, stops_at_signs
 
@@ -125,14 +126,19 @@ def plan_route(
     goal_ne_m: tuple[float, float],
     settings: RouteSettings,
     served_signs: Sequence[tuple[float, float]] = (),
-    planner: GridPlanner | None = None,
+    planner: Planner | None = None,
     screen: bool = True,
     history: Mapping[str, np.ndarray] | None = None,
 ) -> Route:
     """Plan, add the stops, screen; raises `PlanningError` subclasses (incl. ScreeningFailed).
     `history`: the belief's signals over the last seconds flown (`screening.judge`)."""
+    planner = planner or GridPlanner(16)
     full = Problem(cost, resolution_m, origin_ne_m[0], origin_ne_m[1], start_ne_m, goal_ne_m)
-    problem = crop(full, np.array([start_ne_m, goal_ne_m], float), settings.crop_margin_m)
+    problem = (
+        full
+        if planner.whole_map
+        else crop(full, np.array([start_ne_m, goal_ne_m], float), settings.crop_margin_m)
+    )
     head: list[tuple[float, float]] = []
     i, j = problem.cell(start_ne_m)
     if problem.inside(i, j) and not np.isfinite(problem.cost[i, j]):
@@ -195,7 +201,7 @@ def plan_route(
         mode.specs if screen else (), signals, make, settings.dt_s, history=history,
         pessimistic=pessimistic, commit_m=commit_distance_m(settings),
     )  # fmt: skip
-    result = screener.screen(problem, planner or GridPlanner(16))
+    result = screener.screen(problem, planner)
     best = np.concatenate([np.array(head, float).reshape(-1, 2), result.best.path])
     path, stops = with_stops(best)
     return Route(result.best.trajectory, path, stops, result, bool(head))

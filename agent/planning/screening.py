@@ -21,7 +21,7 @@ from ..rules import Spec
 from ..stl import Always, Formula, Violation, robustness, violations
 from ..stl.syntax import horizon_samples
 from .grid_planner import GridPlanner, shortcut
-from .problem import PlanningError, Problem, crop, path_cost
+from .problem import Planner, PlanningError, Problem, crop, path_cost
 from .trajectory import Trajectory
 
 
@@ -185,7 +185,7 @@ class Screener:
             )
         return Candidate(path, traj, path_cost(problem, path), tuple(results), note=note)
 
-    def screen(self, problem: Problem, planner: GridPlanner | None = None) -> ScreeningResult:
+    def screen(self, problem: Problem, planner: Planner | None = None) -> ScreeningResult:
         planner = planner or GridPlanner()
         first = self.evaluate(problem, planner.solve(problem), "initial")
         out = ScreeningResult(first, [first])
@@ -247,7 +247,7 @@ class Screener:
         )
 
     def _repair_segment(
-        self, problem: Problem, path: np.ndarray, spots: np.ndarray, grow: int, planner: GridPlanner
+        self, problem: Problem, path: np.ndarray, spots: np.ndarray, grow: int, planner: Planner
     ) -> np.ndarray:
         """Replan between the waypoints around the offending stretch; keep the rest."""
         seg = _segments_near(path, spots)

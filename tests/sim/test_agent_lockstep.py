@@ -68,6 +68,22 @@ def test_paper_scenario_end_to_end(paper_flight: tuple[Any, Path]) -> None:
     assert summ["rules"]["R1"]["low_battery"]["robustness"] > 0
 
 
+def test_the_paper_flight_plans_with_one_persistent_rrtx(paper_flight: tuple[Any, Path]) -> None:
+    """The default planner is RRT-X: the first plan builds the tree, every later round
+    repairs that same tree (the mode switch's new costs included), and each new route's
+    latency from its request to flying is recorded."""
+    _, out = paper_flight
+    rec = load_record(out)
+    assert CFG.planning.planner == "rrtx"
+    first, later = rec.events_of("plan"), rec.events_of("replan")
+    assert [e["planner"] for e in first] == ["build"]
+    assert later and all(e["planner"] in ("repair", "unchanged") for e in later), later
+    assert any(e["mode"] == "low_battery" for e in later)  # the switch repaired it too
+    flying = rec.events_of("route_flying")
+    assert 0 < len(flying) <= len(first) + len(later)  # a discarded plan never flies
+    assert all(0 <= e["latency_s"] < 1.0 and e["planner"] for e in flying)
+
+
 def test_report_renders_every_figure(paper_flight: tuple[Any, Path]) -> None:
     _, out = paper_flight
     for f in ("trajectory.png", "robustness.png", "limits.png", "report.md", "summary.json"):
