@@ -24,7 +24,7 @@ def _warp_world(tmp_path: Path) -> tuple[str, str]:
     """The `open` scenario in the world those trials were flown in: the flat `warp` renderer
     (flat stop signs, the built-in palette; before the independent renderer), so each trial
     is the campaign's trial that showed the cause. The causes are in control and energy
-    logic, not in perception; the ray-cast world gives other trials."""
+    logic, not in perception; the ray-cast world (or RRT-X) gives other trials."""
     import yaml
 
     sc = yaml.safe_load((ROOT / "config" / "scenarios" / "open.yaml").read_text())
@@ -38,6 +38,10 @@ def _warp_world(tmp_path: Path) -> tuple[str, str]:
     cfg["map"]["raised_labels_m"] = {}
     cfg["map"]["tall_obstacle_depth_m"] = {}  # the map as it was: every cell projected,
     cfg["map"]["max_range_m"] = 30.0  # out to 30 m
+    # and the planner as it was: the grid planner from scratch each round (the trials were
+    # flown before the persistent RRT-X became the default; another planner flies other
+    # routes, and seeds 110 and the stop-sign trial then no longer meet their situation)
+    cfg["planning"]["planner"] = "grid"
     conf = tmp_path / "agent-warp.yaml"
     conf.write_text(yaml.safe_dump(cfg))
     return str(scen), str(conf)
