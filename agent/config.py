@@ -129,7 +129,7 @@ class ModesConfig(_Section):
 
 
 class PlanningConfig(_Section):
-    # rrtx: one persistent RRT-X over the whole map, repaired each round (grid: fallback);
+    # rrtx: one persistent RRT-X round start and goal, repaired each round (grid: fallback);
     # grid: the 16-connected grid planner from scratch each round on the cropped map
     planner: Literal["rrtx", "grid"] = "rrtx"
     screen: bool = True  # screen candidates against the hard STL specs before flying them

@@ -1,7 +1,7 @@
 """One planning round as the runtime does it (pure): the active mode's cost map and belief
 -> a screened, time-parameterised route from the current position to the goal.
 
-The planner is the runtime's persistent RRT-X (`TreePlanner`, over the whole map: the tree
+The planner is the runtime's persistent RRT-X (`TreePlanner`, given the whole map: the tree
 is repaired from round to round) or the 16-connected grid planner, for which the problem is
 cropped to the box around start and goal plus a margin (its time grows with the area, the
 route rarely needs more). The path is given full stops at the stop signs not yet served, and

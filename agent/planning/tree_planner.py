@@ -1,4 +1,4 @@
-"""The planner the agent flies with: one persistent RRT-X over the world model's whole map,
+"""The planner the agent flies with: one persistent RRT-X over a box of the world model's map,
 kept across planning rounds, with the grid planner as its fallback (and for the small
 sub-problems of screening's segment repairs).
 
@@ -6,13 +6,15 @@ Each round hands it the map of that moment. What changed since the tree last saw
 found by comparing the two (exact, whatever changed it: perception's dirty windows,
 screening's re-weighting and its undoing, a mode switch rebuilding every cost) and arrives as
 one `update_costs` on the tree: a few changed edges are repaired by the RRT-X cascade, many
-(a mode switch) by one batch rebuild. The robot's move is `move_robot`. A new goal or frame
-builds a new tree. When the tree has no path (or fails), the grid planner answers: it is
-the judge of "no path", so a coarse lattice never turns a feasible problem into a failure.
+(a mode switch) by one batch rebuild. The robot's move is `move_robot`. A new goal, or the
+robot near the edge of the tree's box, builds a new tree. When the tree has no path (or
+fails), the grid planner answers: it is the judge of "no path" (in the box, then on the
+whole map), so a coarse lattice never turns a feasible problem into a failure.
 """
 
 from __future__ import annotations
 
+import math
 import threading
 
 import numpy as np
@@ -45,20 +47,66 @@ def changed_window(old: np.ndarray, new: np.ndarray) -> tuple[int, int, int, int
     return int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
 
 
+Box = tuple[int, int, int, int]  # rows i0:i1, columns j0:j1 of the whole map
+
+
+def box_around(problem: Problem, margin_m: float) -> Box:
+    """The cells of the box around start and goal plus `margin_m` (as `problem.crop`)."""
+    r = problem.resolution_m
+    pts = np.array([problem.start_ne_m, problem.goal_ne_m], float)
+    lo, hi = pts.min(axis=0) - margin_m, pts.max(axis=0) + margin_m
+    rows, cols = problem.cost.shape
+    return (
+        max(0, int(math.floor((lo[0] - problem.origin_n_m) / r))),
+        min(rows, int(math.ceil((hi[0] - problem.origin_n_m) / r)) + 1),
+        max(0, int(math.floor((lo[1] - problem.origin_e_m) / r))),
+        min(cols, int(math.ceil((hi[1] - problem.origin_e_m) / r)) + 1),
+    )
+
+
+def cut(problem: Problem, box: Box) -> Problem:
+    i0, i1, j0, j1 = box
+    r = problem.resolution_m
+    return Problem(
+        problem.cost[i0:i1, j0:j1],
+        r,
+        problem.origin_n_m + i0 * r,
+        problem.origin_e_m + j0 * r,
+        problem.start_ne_m,
+        problem.goal_ne_m,
+    )
+
+
 class TreePlanner:
     """`solve(problem)` like `GridPlanner`; problems in `frame` (the whole map) go to the
     tree, any other (a cropped sub-problem) to the grid planner. Thread-safe: the planning
-    worker's rounds may overlap."""
+    worker's rounds may overlap.
+
+    The tree spans a box of the map fixed for as long as it serves: around the start and
+    goal of the round that built it, plus `margin_m` (the grid planner's crop margin). Its
+    size sets every repair's cost (a batch rebuild visits every node), and the whole map
+    was ~5x the box of the paper scenario. A robot within `keep_m` of the box's edge (not
+    the map's), or a new goal, builds a new tree for a new box."""
 
     name = "rrtx"
-    whole_map = True  # plan_route gives it the uncropped map (the tree spans it once)
+    whole_map = True  # plan_route gives it the uncropped map; the box is its own
 
-    def __init__(self, frame: Frame, seed: int = 0, build_deadline_s: float = 1.0) -> None:
+    def __init__(
+        self,
+        frame: Frame,
+        seed: int = 0,
+        build_deadline_s: float = 1.0,
+        margin_m: float = 15.0,
+        keep_m: float = 3.0,
+    ) -> None:
         self.frame = frame
         self.seed = seed
         self.build_deadline_s = build_deadline_s
+        self.margin_m = margin_m
+        self.keep_m = keep_m
         self.fallback = GridPlanner(16)
         self.tree: RRTX | None = None
+        self.box: Box | None = None
         self._cost: np.ndarray | None = None
         self._goal: tuple[float, float] | None = None
         self._lock = threading.Lock()
@@ -85,26 +133,50 @@ class TreePlanner:
                 path = None
             if path is not None:
                 return path
-        grid = self.fallback.solve(problem, deadline_s)  # NoPath when there is none
+            box = self.box
         self._count("grid")
-        return grid
+        if box is not None:
+            try:  # the grid planner in the tree's box first (fast), then the whole map
+                return self.fallback.solve(cut(problem, box), deadline_s)
+            except NoPath:
+                pass
+        return self.fallback.solve(problem, deadline_s)  # NoPath when there is none
+
+    def _box_holds(self, problem: Problem) -> bool:
+        """The robot is inside the tree's box, away from its inner edges."""
+        if self.box is None:
+            return False
+        i0, i1, j0, j1 = self.box
+        rows, cols = problem.cost.shape
+        i, j = problem.cell(problem.start_ne_m)
+        k = int(math.ceil(self.keep_m / problem.resolution_m))
+        return (
+            (i0 == 0 or i >= i0 + k)
+            and (i1 == rows or i < i1 - k)
+            and (j0 == 0 or j >= j0 + k)
+            and (j1 == cols or j < j1 - k)
+        )
 
     def _tree_path(self, problem: Problem) -> np.ndarray | None:
         goal = (float(problem.goal_ne_m[0]), float(problem.goal_ne_m[1]))
-        if self.tree is None or self._cost is None or goal != self._goal:
-            self.tree = RRTX(problem, seed=self.seed)
+        if self.tree is None or goal != self._goal or not self._box_holds(problem):
+            self.box = box_around(problem, self.margin_m)
+            boxed = cut(problem, self.box)
+            self.tree = RRTX(boxed, seed=self.seed)
             self._goal = goal
-            self._cost = problem.cost.copy()
+            self._cost = boxed.cost.copy()
             try:
                 self.tree.solve(self.build_deadline_s)
             except NoPath:
                 return None
             self._count("build")
             return self.tree.path()
-        window = changed_window(self._cost, problem.cost)
+        assert self.box is not None and self._cost is not None
+        boxed = cut(problem, self.box)
+        window = changed_window(self._cost, boxed.cost)
         if window is not None:
-            self.tree.update_costs(problem, window)
-            self._cost = problem.cost.copy()
+            self.tree.update_costs(boxed, window)
+            self._cost = boxed.cost.copy()
         self.tree.move_robot(problem.start_ne_m)
         path = self.tree.path()
         if path is not None:

@@ -118,7 +118,7 @@ def test_the_grid_planner_answers_when_the_tree_fails_and_judges_no_path(monkeyp
 
     monkeypatch.setattr(tp.RRTX, "update_costs", broken)
     c2 = cost.copy()
-    c2[0:5, 0:5] = 2.0
+    c2[100:105, 20:25] = 2.0  # inside the tree's box
     pr2 = at(c2, (20.0, 4.0))
     assert valid(pr2, planner.solve(pr2)) and planner.last == "grid"
     assert planner.tree is None  # dropped: the next round builds a fresh one
@@ -129,3 +129,23 @@ def test_the_grid_planner_answers_when_the_tree_fails_and_judges_no_path(monkeyp
     c3[:, 100:104] = np.inf
     with pytest.raises(NoPath):
         planner.solve(at(c3, (20.0, 4.0)))
+
+
+def test_the_tree_spans_a_box_round_start_and_goal_and_moves_with_the_robot() -> None:
+    """The tree covers the box around the start and goal that built it (plus the margin);
+    changes outside it are not its business; a robot near the box's inner edge gets a new
+    tree for a new box, and every path stays valid on the whole map."""
+    cost = np.ones((400, 400), np.float32)  # 100 m x 100 m
+    pr = at(cost, (20.0, 20.0), goal=(40.0, 30.0))
+    planner = TreePlanner(frame_of(pr), margin_m=10.0, keep_m=3.0)
+    assert valid(pr, planner.solve(pr)) and planner.last == "build"
+    assert planner.box == (40, 201, 40, 161)  # 10-50 m north, 10-40 m east (+1 cell)
+    assert len(planner.tree.pos) < 0.2 * 400 * 400 / 4  # a fifth of a whole-map lattice
+    far = cost.copy()
+    far[300:, 300:] = np.inf  # outside the box
+    pr2 = at(far, (21.0, 21.0), goal=(40.0, 30.0))
+    assert valid(pr2, planner.solve(pr2)) and planner.last == "unchanged"
+    tree = planner.tree
+    out = at(far, (11.0, 21.0), goal=(40.0, 30.0))  # 1 m from the box's southern edge
+    assert valid(out, planner.solve(out)) and planner.last == "build"
+    assert planner.tree is not tree and planner.box[0] == 4  # the new box reaches 1 m north
