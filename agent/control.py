@@ -29,13 +29,28 @@ class TrackerGains:
     # proportional correction's creep (0.8 x error) stays above 0.2 km/h until the error is
     # under 7 cm, and the stop-sign rule's "stopped within 5 s" was missed that way
     stop_deadband_m: float = 0.3
+    # feed-forward lead: the reference velocity is taken this far ahead, the time constant of
+    # the vehicle's velocity response, so that the vehicle (a first-order lag) is at the
+    # reference's speed when the reference is. Without it the vehicle braked late into a
+    # stop, ran ahead of its reference, the position feedback commanded it backwards and it
+    # rebounded at up to 0.18 km/h (0.2 km/h is `stopped`): rule 4.2 broken by hundredths
+    lead_s: float = 0.0
+    # velocity damping in a hold: the command also opposes the estimated velocity, so a gust
+    # the disturbance compensation has not yet caught moves the vehicle less (for a vehicle
+    # whose velocity loop leaves the wind: the agent sets it with the disturbance observer).
+    # 1, not more: with 2 and 0.09 s of telemetry latency the hold loop oscillated (offline,
+    # our simulated vehicle in the paper's gusts)
+    kd_hold: float = 0.0
 
 
 def track(
     traj: Trajectory, t_rel_s: float, est: Estimate, gains: TrackerGains, last_yaw_deg: float
 ) -> VelocitySetpoint:
-    """Velocity setpoint to follow `traj` at `t_rel_s` from estimate `est`."""
+    """Velocity setpoint to follow `traj` at `t_rel_s` from estimate `est`: the reference
+    velocity `gains.lead_s` ahead plus feedback on the position error now."""
     ref_pos, ref_vel = traj.sample(t_rel_s)
+    if gains.lead_s > 0:
+        ref_vel = traj.sample(t_rel_s + gains.lead_s)[1]
     err = ref_pos - np.array(est.pos_ned_m[:2])
     corr = gains.kp_pos_per_s * err
     at_rest = float(np.hypot(ref_vel[0], ref_vel[1])) < 1e-3
@@ -68,6 +83,7 @@ def hold_position(
 ) -> VelocitySetpoint:
     """Hold a point: position feedback so a long hold does not drift with the wind."""
     corr = gains.kp_pos_per_s * np.array([north_m - est.pos_ned_m[0], east_m - est.pos_ned_m[1]])
+    corr -= gains.kd_hold * np.array(est.vel_ned_m_s[:2])
     norm = float(np.linalg.norm(corr))
     if norm > gains.max_correction_m_s:
         corr *= gains.max_correction_m_s / norm

@@ -22,7 +22,7 @@ from . import mission as M
 from .assurance import ClearanceGuard, MonitorParams, RuleMonitors, rescreen
 from .clock import Clock
 from .config import AgentConfig
-from .control import Shield, ShieldLimits
+from .control import Shield, ShieldLimits, TrackerGains
 from .evaluation.record import STATUS_CODES, Recorder
 from .link import Vehicle, VehicleError
 from .logs import get_logger
@@ -53,6 +53,15 @@ log = get_logger("flight")
 ROUTE_SPEED_OF_CAP = 0.85  # routes are timed at this fraction of the shield's speed cap
 STATE = ("north_m", "east_m", "down_m", "north_m_s", "east_m_s", "down_m_s")
 TrueState = Callable[[], tuple[float, float, float, float, float, float]]
+
+
+def _tracker_gains(response_tau_s: float) -> TrackerGains:
+    """The tracker for a vehicle whose velocity loop answers in `response_tau_s` and leaves
+    the wind (our simulated PX4; 0 for real PX4, whose loop rejects it): the reference's
+    velocity led by that time, holds damped on the estimated velocity."""
+    if response_tau_s <= 0:
+        return TrackerGains()
+    return TrackerGains(lead_s=response_tau_s, kd_hold=1.0)
 
 
 @dataclass(frozen=True)
@@ -147,6 +156,7 @@ class Flight:
                 rate_hz=cfg.rates.control_hz,
                 health_timeout_s=cfg.vehicle.health_timeout_s,
                 response_tau_s=cfg.vehicle.velocity_response_tau_s,
+                gains=_tracker_gains(cfg.vehicle.velocity_response_tau_s),
                 position_std_m=cfg.vehicle.telemetry_position_std_m,
                 velocity_std_m_s=cfg.vehicle.telemetry_velocity_std_m_s,
             ),

@@ -65,6 +65,11 @@ class PilotConfig:
     guard: StaleGuard = field(default_factory=StaleGuard)
     gains: TrackerGains = field(default_factory=TrackerGains)
     arrive_tolerance_m: float = 0.6
+    # at a stop the vehicle is at rest (the pause counts, the hold with its damping starts)
+    # under this estimated speed: 0.05 m/s is under rule 4.2's `stopped` (0.2 km/h). At
+    # 0.15 m/s the damped hold took over the braking's tail, reversed the vehicle at up to
+    # 0.25 km/h, and the pause counted from before the rule's own start
+    rest_m_s: float = 0.05
     settle_timeout_s: float = 10.0
     watchdog_s: float = 0.5
     health_timeout_s: float = 60.0
@@ -275,7 +280,7 @@ class Pilot:
         if stop is not None:
             # a full stop (stop sign): once at rest, hold where the vehicle came to rest
             # instead of pulling it back to the exact stop point (that pull-back is motion)
-            if self._stop_at is None and est.speed_m_s < 0.15:
+            if self._stop_at is None and est.speed_m_s < self.cfg.rest_m_s:
                 self._stop_at = (est.pos_ned_m[0], est.pos_ned_m[1])
                 # the pause counts from rest: a vehicle that came to rest late (a longer
                 # braking than planned) still pauses the stop's whole length (rule 4.2 is

@@ -96,6 +96,21 @@ def test_tracker_feed_forward_and_altitude_hold():
     assert sp.yaw_deg == pytest.approx(0.0)
 
 
+def test_tracker_leads_the_reference_velocity_by_the_response_time():
+    """Braking into a stop, the feed-forward is the reference's velocity `lead_s` ahead: at
+    rest one response time before the reference is, so the lagging vehicle stops with it."""
+    tr = parameterise(np.array([[0, 0], [6, 0]]), 1.0, 0.5, -5.0)
+    t_end = tr.duration_s
+    for t in (t_end - 1.5, t_end - 0.2):
+        ref_pos, _ = tr.sample(t)
+        est = Estimate(t, (float(ref_pos[0]), 0.0, -5.0), (0.5, 0.0, 0.0), np.eye(6))
+        plain = track(tr, t, est, TrackerGains(), 0.0)
+        led = track(tr, t, est, TrackerGains(lead_s=0.35), 0.0)
+        assert plain.north_m_s == pytest.approx(float(tr.sample(t)[1][0]), abs=1e-9)
+        assert led.north_m_s == pytest.approx(float(tr.sample(t + 0.35)[1][0]), abs=1e-9)
+        assert led.north_m_s < plain.north_m_s  # braking: the led command is slower
+
+
 def test_bad_path_is_refused():
     with pytest.raises(ValueError, match="non-finite"):
         parameterise(np.array([[0, 0], [np.nan, 1]]), 1.0, 0.5, -5)

@@ -7,6 +7,7 @@ also flown with its fix removed, to show the check then finds the violation.
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +46,23 @@ def _warp_world(tmp_path: Path) -> tuple[str, str]:
     conf = tmp_path / "agent-warp.yaml"
     conf.write_text(yaml.safe_dump(cfg))
     return str(scen), str(conf)
+
+
+def _grid_planner_config(tmp_path: Path) -> str:
+    """The shipped agent config with the planner the 200-seed campaign flew (the grid planner
+    from scratch each round; with RRT-X seed 35 flies another route into the sign)."""
+    import yaml
+
+    cfg = yaml.safe_load((ROOT / "config" / "agent.yaml").read_text())
+    cfg["rules_file"] = str(ROOT / "config" / "rules.yaml")
+    cfg["output_dir"] = str(tmp_path / "out")
+    palette = cfg["segmenter"].get("palette")
+    if palette:
+        cfg["segmenter"]["palette"] = str(ROOT / "config" / palette)
+    cfg["planning"]["planner"] = "grid"
+    conf = tmp_path / "agent-grid.yaml"
+    conf.write_text(yaml.safe_dump(cfg))
+    return str(conf)
 
 
 def _trial(tmp_path: Path, seed: int) -> tuple[dict[str, Any], Any]:
@@ -148,27 +166,44 @@ def test_disturbance_compensation_keeps_speed_and_stops_on_the_truth(
     assert summ["hard_violations"] == 0, json.dumps(summ["rules"])
 
 
-@pytest.mark.parametrize("fix", ["on", "removed"])
-def test_a_stop_sign_pause_stays_stopped_on_the_truth(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fix: str
+def _old_stop_control(
+    monkeypatch: pytest.MonkeyPatch, lead: bool, damping: bool, rest: bool
 ) -> None:
-    """Seed 35 of the 200-seed ray-cast campaign: at the stop sign the true speed rose to
-    0.22 km/h 0.2 s into the pause (R4.2's `stopped` is < 0.2 km/h). The disturbance
-    observer's lead was the derivative of a noisy estimate low-passed over 0.1 s: the hold
-    setpoint swung by up to 1 km/h between samples. Its rate is low-passed over 0.5 s now."""
-    if fix == "removed":
-        orig_init = Pilot.__init__
+    """The pilot as the 200-seed campaign flew it, for the parts named False: no tracker lead,
+    no velocity damping in the hold, at rest from 0.15 m/s."""
+    orig_init = Pilot.__init__
 
-        def fast_rate(self: Pilot, *a: Any, **k: Any) -> None:
-            orig_init(self, *a, **k)
-            assert self.disturbance is not None
-            self.disturbance.rate_tau_s = 0.1
+    def old(self: Pilot, *a: Any, **k: Any) -> None:
+        orig_init(self, *a, **k)
+        g = self.cfg.gains
+        self.cfg.gains = replace(
+            g, lead_s=g.lead_s if lead else 0.0, kd_hold=g.kd_hold if damping else 0.0
+        )
+        if not rest:
+            self.cfg.rest_m_s = 0.15
 
-        monkeypatch.setattr(Pilot, "__init__", fast_rate)
-    t = Trial("paper", "config/agent.yaml", "agent", 35, str(tmp_path))
+    monkeypatch.setattr(Pilot, "__init__", old)
+
+
+@pytest.mark.parametrize("seed, removed", [(165, ""), (165, "lead"), (86, ""), (86, "damping")])
+def test_a_stop_sign_pause_stays_stopped_on_the_truth(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, seed: int, removed: str
+) -> None:
+    """Seeds 165 and 86 of the 200-seed ray-cast campaign (R4.2 -0.040 and -0.032 km/h, two
+    of 7 flights that broke it by hundredths). Seed 165: braking into the stop the vehicle,
+    a first-order lag, ran past its reference, the position feedback pulled it back and it
+    rebounded over `stopped` (0.2 km/h); the tracker's lead holds it (without the lead this
+    trial breaks R4.2 again, -0.039). Seed 86: in the pause a gust the disturbance observer
+    had not caught moved it over 0.2 km/h; the hold's velocity damping holds it (without it,
+    -0.030)."""
+    if removed:
+        _old_stop_control(
+            monkeypatch, lead=removed != "lead", damping=removed != "damping", rest=True
+        )
+    t = Trial("paper", _grid_planner_config(tmp_path), "agent", seed, str(tmp_path))
     summ = run_trial(t)
     assert summ["rules"]["R4.2"]["normal"]["triggered"]
-    if fix == "removed":
+    if removed:
         assert _violations(summ, "R4.2", "normal") > 0
         return
     assert summ["goal_reached"] and summ["hard_violations"] == 0, json.dumps(summ["rules"])

@@ -61,9 +61,14 @@ def test_paper_scenario_in_lockstep_is_deterministic(setup):
 
 
 def test_charged_compute_moves_simulated_time(setup):
+    """Charged compute is simulated time. Whether the flight still reaches the goal depends
+    on this machine's load (on a loaded CI machine a charged perception step passed the
+    0.5 s stale guard and the vehicle held, as it must): that is `safenav bench runtime`'s
+    matter, not a test's."""
     cfg, rules, sc = setup
     r = fly_scenario(sc, cfg, rules, charge_compute=True)
-    assert r.reached_goal and r.compute_charged_s > 0.1
+    assert r.compute_charged_s > 0.1
+    assert r.sim_s > r.compute_charged_s and r.frames > 0
 
 
 def test_paper_scenario_with_a_screened_route_keeps_the_hard_rules(setup):
