@@ -66,10 +66,11 @@ class PilotConfig:
     gains: TrackerGains = field(default_factory=TrackerGains)
     arrive_tolerance_m: float = 0.6
     # at a stop the vehicle is at rest (the pause counts, the hold with its damping starts)
-    # under this estimated speed: 0.05 m/s is under rule 4.2's `stopped` (0.2 km/h). At
-    # 0.15 m/s the damped hold took over the braking's tail, reversed the vehicle at up to
-    # 0.25 km/h, and the pause counted from before the rule's own start
-    rest_m_s: float = 0.05
+    # under this estimated speed. 0.05 m/s (under rule 4.2's `stopped`) left the braking's
+    # last 0.1 m/s undamped: the reference at rest within the tracker's deadband commands
+    # nothing, and after a mode switch mid-braking the vehicle crept at 0.2 km/h for 0.8 s
+    # (campaign seed 62); the pause margin covers counting from 0.15 m/s
+    rest_m_s: float = 0.15
     settle_timeout_s: float = 10.0
     watchdog_s: float = 0.5
     health_timeout_s: float = 60.0
