@@ -113,15 +113,31 @@ def path_cost(problem: Problem, path: np.ndarray) -> float:
     )
 
 
-def crop(problem: Problem, points: np.ndarray, margin_m: float) -> Problem:
-    """The problem cut to the box around `points` plus `margin_m` (start and goal kept)."""
+Box = tuple[int, int, int, int]  # rows i0:i1, columns j0:j1 of a problem's map
+
+
+def box_of(problem: Problem, points: np.ndarray, margin_m: float) -> Box:
+    """The cells of the box around `points` (m, 2) plus `margin_m`, clipped to the map."""
     r = problem.resolution_m
     lo, hi = points.min(axis=0) - margin_m, points.max(axis=0) + margin_m
     rows, cols = problem.cost.shape
-    i0 = max(0, int(math.floor((lo[0] - problem.origin_n_m) / r)))
-    i1 = min(rows, int(math.ceil((hi[0] - problem.origin_n_m) / r)) + 1)
-    j0 = max(0, int(math.floor((lo[1] - problem.origin_e_m) / r)))
-    j1 = min(cols, int(math.ceil((hi[1] - problem.origin_e_m) / r)) + 1)
+    return (
+        max(0, int(math.floor((lo[0] - problem.origin_n_m) / r))),
+        min(rows, int(math.ceil((hi[0] - problem.origin_n_m) / r)) + 1),
+        max(0, int(math.floor((lo[1] - problem.origin_e_m) / r))),
+        min(cols, int(math.ceil((hi[1] - problem.origin_e_m) / r)) + 1),
+    )
+
+
+def crop(problem: Problem, points: np.ndarray, margin_m: float) -> Problem:
+    """The problem cut to the box around `points` plus `margin_m` (start and goal kept)."""
+    return cut(problem, box_of(problem, points, margin_m))
+
+
+def cut(problem: Problem, box: Box) -> Problem:
+    """The problem on the cells of `box` (start and goal kept)."""
+    i0, i1, j0, j1 = box
+    r = problem.resolution_m
     return Problem(
         problem.cost[i0:i1, j0:j1],
         r,

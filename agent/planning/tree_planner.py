@@ -21,7 +21,7 @@ import numpy as np
 
 from ..logs import get_logger
 from .grid_planner import GridPlanner
-from .problem import NoPath, Problem
+from .problem import Box, NoPath, Problem, box_of, cut
 from .rrtx import RRTX
 
 log = get_logger("planning")
@@ -47,34 +47,9 @@ def changed_window(old: np.ndarray, new: np.ndarray) -> tuple[int, int, int, int
     return int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
 
 
-Box = tuple[int, int, int, int]  # rows i0:i1, columns j0:j1 of the whole map
-
-
 def box_around(problem: Problem, margin_m: float) -> Box:
     """The cells of the box around start and goal plus `margin_m` (as `problem.crop`)."""
-    r = problem.resolution_m
-    pts = np.array([problem.start_ne_m, problem.goal_ne_m], float)
-    lo, hi = pts.min(axis=0) - margin_m, pts.max(axis=0) + margin_m
-    rows, cols = problem.cost.shape
-    return (
-        max(0, int(math.floor((lo[0] - problem.origin_n_m) / r))),
-        min(rows, int(math.ceil((hi[0] - problem.origin_n_m) / r)) + 1),
-        max(0, int(math.floor((lo[1] - problem.origin_e_m) / r))),
-        min(cols, int(math.ceil((hi[1] - problem.origin_e_m) / r)) + 1),
-    )
-
-
-def cut(problem: Problem, box: Box) -> Problem:
-    i0, i1, j0, j1 = box
-    r = problem.resolution_m
-    return Problem(
-        problem.cost[i0:i1, j0:j1],
-        r,
-        problem.origin_n_m + i0 * r,
-        problem.origin_e_m + j0 * r,
-        problem.start_ne_m,
-        problem.goal_ne_m,
-    )
+    return box_of(problem, np.array([problem.start_ne_m, problem.goal_ne_m], float), margin_m)
 
 
 class TreePlanner:
