@@ -43,8 +43,8 @@ from .planning.route import (
 from .planning.tree_planner import TreePlanner
 from .record_sink import RecordSink
 from .rules import RuleSet
-from .signals import BELIEF, MapView, SignalDeriver
 from .signals import SIGNAL_NAMES as SIGNALS
+from .signals import MapView, SignalDeriver
 from .stl import Always
 from .stl.syntax import horizon_samples
 from .world_model import WorldModel, plan_margin_m
@@ -168,7 +168,7 @@ class Flight:
         self.pilot.on_route_end = self._route_end
         self.pilot.on_px4_took = lambda mode, why: post(M.PX4TookControl(mode, why))
         self.pilot.on_landed = lambda detail: post(M.Landed(detail))
-        self.deriver = SignalDeriver(self.world.view, BELIEF)
+        self.deriver = SignalDeriver(self.world.view)
         self.signals: dict[str, float] = {}  # the belief's STL signals at the last monitor step
         self.stop_served_t = -math.inf  # when the vehicle last stopped at a sign (served it)
         # the belief's signals over the last rule horizon: obligations in progress (4 s on

@@ -53,14 +53,7 @@ class SignalParams:
     hold_unseen: bool = True
 
 
-# the agent's own reading of `stop_obs` (flight's belief, screening, the stops it plans)
-# counts a mapped sign as in range this much farther out than the rule's 3 m: a mapped sign
-# sits up to ~0.6 m off the true one, and routes through a hedge gap passed 2.7 m from the
-# true sign and over 3 m from the mapped one, unstopped (R4.1 on the truth, campaign seeds
-# 100 and 129). The truth is judged with the rule's 3 m (`SignalParams()`)
-SIGN_POSITION_MARGIN_M = 1.0
-BELIEF = SignalParams(approach_m=SignalParams.approach_m + SIGN_POSITION_MARGIN_M)
-OPTIMISTIC = SignalParams(hold_unseen=False, approach_m=BELIEF.approach_m)
+OPTIMISTIC = SignalParams(hold_unseen=False)
 
 
 class SignalDeriver:

@@ -163,7 +163,7 @@ def plan_route(
 
     def with_stops(path: np.ndarray) -> tuple[np.ndarray, tuple[tuple[int, float], ...]]:
         p, stops = (
-            stops_at_signs(path, list(view.stop_signs), stop_pause, OPTIMISTIC.approach_m)
+            stops_at_signs(path, list(view.stop_signs), stop_pause)
             if stop_pause > 0
             else (path, ())
         )
