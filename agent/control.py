@@ -38,8 +38,8 @@ class TrackerGains:
     # velocity damping in a hold: the command also opposes the estimated velocity, so a gust
     # the disturbance compensation has not yet caught moves the vehicle less (for a vehicle
     # whose velocity loop leaves the wind: the agent sets it with the disturbance observer).
-    # 1, not more: with 2 and 0.09 s of telemetry latency the hold loop oscillated (offline,
-    # our simulated vehicle in the paper's gusts)
+    # 1, not more: with 2 the hold loop oscillated once telemetry came 0.09 s late (an
+    # offline sweep against sitl.dynamics in the paper's gusts, not kept as a benchmark)
     kd_hold: float = 0.0
 
 

@@ -166,11 +166,9 @@ def test_disturbance_compensation_keeps_speed_and_stops_on_the_truth(
     assert summ["hard_violations"] == 0, json.dumps(summ["rules"])
 
 
-def _old_stop_control(
-    monkeypatch: pytest.MonkeyPatch, lead: bool, damping: bool, rest: bool
-) -> None:
+def _old_stop_control(monkeypatch: pytest.MonkeyPatch, lead: bool, damping: bool) -> None:
     """The pilot as the 200-seed campaign flew it, for the parts named False: no tracker lead,
-    no velocity damping in the hold, at rest from 0.15 m/s."""
+    no velocity damping in the hold."""
     orig_init = Pilot.__init__
 
     def old(self: Pilot, *a: Any, **k: Any) -> None:
@@ -179,8 +177,6 @@ def _old_stop_control(
         self.cfg.gains = replace(
             g, lead_s=g.lead_s if lead else 0.0, kd_hold=g.kd_hold if damping else 0.0
         )
-        if not rest:
-            self.cfg.rest_m_s = 0.15
 
     monkeypatch.setattr(Pilot, "__init__", old)
 
@@ -197,9 +193,7 @@ def test_a_stop_sign_pause_stays_stopped_on_the_truth(
     had not caught moved it over 0.2 km/h; the hold's velocity damping holds it (without it,
     -0.030)."""
     if removed:
-        _old_stop_control(
-            monkeypatch, lead=removed != "lead", damping=removed != "damping", rest=True
-        )
+        _old_stop_control(monkeypatch, lead=removed != "lead", damping=removed != "damping")
     t = Trial("paper", _grid_planner_config(tmp_path), "agent", seed, str(tmp_path))
     summ = run_trial(t)
     assert summ["rules"]["R4.2"]["normal"]["triggered"]
