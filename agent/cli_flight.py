@@ -88,6 +88,12 @@ def _brief(summ: dict[str, object]) -> dict[str, object]:
     return {k: summ.get(k) for k in keys}
 
 
+def _check_vehicle(vehicle: str | None) -> None:
+    if vehicle is not None and vehicle not in ("lag", "px4_fit"):
+        typer.echo(f"error: --vehicle: 'lag' or 'px4_fit', not {vehicle!r}", err=True)
+        raise typer.Exit(2)
+
+
 def sim(
     scenario: Annotated[str, typer.Option(help="scenario name or file")] = "paper",
     lockstep: Annotated[
@@ -116,6 +122,13 @@ def sim(
     force: Annotated[
         bool, typer.Option("--force", help="write into a non-empty folder that is not a record")
     ] = False,
+    vehicle: Annotated[
+        str | None,
+        typer.Option(
+            help="simulated vehicle: 'lag' or 'px4_fit' (fitted to PX4 SITL SIH); default: "
+            "the scenario's"
+        ),
+    ] = None,
 ) -> None:
     """Fly the full agent through a simulated scenario; write the record and the report.
 
@@ -142,6 +155,9 @@ def sim(
         raise typer.Exit(2) from None
     if seed is not None:
         sc = randomised(sc, seed)
+    _check_vehicle(vehicle)
+    if vehicle is not None:
+        sc = sc.model_copy(update={"vehicle": vehicle})
     flown = rec / "scenario.yaml"  # the scenario as flown: `--scenario` of a replay
     write_yaml(flown, sc.model_dump(mode="json"))
     if px4 is not None:
@@ -219,6 +235,10 @@ def evaluate(
             min=0,
         ),
     ] = None,
+    vehicle: Annotated[
+        str | None,
+        typer.Option(help="simulated vehicle: 'lag' or 'px4_fit'; default: the scenario's"),
+    ] = None,
 ) -> None:
     """Lockstep trials across seeds, configurations and fault sets; the comparison tables."""
     from .evaluation.campaign import (
@@ -231,6 +251,7 @@ def evaluate(
     )
     from .evaluation.faults import FaultSetError, load_fault_sets, matrix
 
+    _check_vehicle(vehicle)
     configs = [str(c) for c in (config or [DEFAULT_CONFIG])]
     for c in configs:
         _load(Path(c))  # refuse to start on an invalid file
@@ -250,8 +271,8 @@ def evaluate(
             raise typer.Exit(2) from None
     out.mkdir(parents=True, exist_ok=True)
     if replay is not None:
-        raise typer.Exit(_replay(plan_trials(scenario, [replay], configs, out, sets), out))
-    trials = plan_trials(scenario, seed_list, configs, out, sets)
+        raise typer.Exit(_replay(plan_trials(scenario, [replay], configs, out, sets, vehicle), out))
+    trials = plan_trials(scenario, seed_list, configs, out, sets, vehicle)
     results = run_campaign(trials, workers=workers, dask_address=dask)
     agg = aggregate_results(results)
     if sets is not None:

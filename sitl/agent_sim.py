@@ -200,6 +200,10 @@ async def fly_agent(
     """One flight in the running (lockstep) loop with the in-process vehicle."""
     scene = Scene(sc, seed=seed)
     cfg = fit_map(cfg, sc)
+    if sc.vehicle == "px4_fit":  # the agent as configured for PX4
+        from .px4_sih import px4_agent_config
+
+        cfg = px4_agent_config(cfg)
     veh = InProcessVehicle(vehicle_params(sc, seed))
     await veh.connect()
     assert veh.sim is not None

@@ -65,7 +65,11 @@ class LockstepResult:
 
 
 def vehicle_params(sc: Scenario, seed: int) -> SimParams:
-    return SimParams(
+    """The simulated vehicle for a scenario flight (`sc.vehicle`: `px4_fit` is fitted to PX4
+    SITL SIH, sitl/vehicle_fit.py)."""
+    from .vehicle_fit import fitted
+
+    p = SimParams(
         seed=seed,
         dynamics=DynamicsParams(
             wind_north_m_s=sc.wind.north_m_s,
@@ -84,6 +88,7 @@ def vehicle_params(sc: Scenario, seed: int) -> SimParams:
             if f.kind not in AGENT_SIDE_FAULTS
         ],
     )
+    return fitted(p) if sc.vehicle == "px4_fit" else p
 
 
 def prior_map_route(

@@ -72,6 +72,16 @@ class SimParams:
     disarm_after_land_s: float = 2.0
     disarm_preflight_s: float = 10.0
     prearm_ok: bool = True
+    # PX4's take-off: motors spool up and the climb ramps (fitted: sitl/legs.py)
+    takeoff_delay_s: float = 0.0
+    takeoff_climb_m_s: float = 1.5
+    land_descent_m_s: float = 0.7  # MPC_LAND_SPEED
+    land_detect_s: float = 0.0  # touch-down -> PX4's land detector reports ON_GROUND
+    # PX4's position estimate error (EKF2 on GNSS + baro), Gauss-Markov per axis, reported
+    # in LOCAL_POSITION_NED and held by PX4's own modes (HOLD, LAND)
+    position_error_m: float = 0.0
+    position_error_z_m: float = 0.0
+    position_error_tau_s: float = 5.0
     dynamics: dynamics.DynamicsParams = field(default_factory=dynamics.DynamicsParams)
     battery: BatteryParams = field(default_factory=BatteryParams)
     faults: list[Fault] = field(default_factory=list)
@@ -92,6 +102,9 @@ class SimPX4:
         self.mav.robust_parsing = True
         self.rng = random.Random(params.seed)
         self.state = dynamics.State()
+        self.pos_error_ned_m = [0.0, 0.0, 0.0]
+        self.takeoff_since: float | None = None
+        self.home_down_m = 0.0  # the estimate's down at arming
         self.battery = Battery(params.battery)
         self.params: dict[str, float] = {
             "MIS_TAKEOFF_ALT": 2.5,
@@ -135,22 +148,41 @@ class SimPX4:
 
     # -- vehicle logic ---------------------------------------------------------------------
     def _command_velocity(self) -> list[float]:
-        s = self.state
         if self.mode is Px4Mode.OFFBOARD and self.armed:
             return list(self.setpoint_vel)
+        pos = self.estimated_pos_ned_m()  # PX4's own modes fly its estimate
         if self.mode is Px4Mode.TAKEOFF and self.armed:
-            target = -self.params["MIS_TAKEOFF_ALT"]
-            if s.pos_ned_m[2] <= target + 0.05:
+            # PX4 climbs to MIS_TAKEOFF_ALT above home, set at arming from its estimate
+            target = self.home_down_m - self.params["MIS_TAKEOFF_ALT"]
+            if pos[2] <= target + 0.05:
                 self._set_mode(Px4Mode.HOLD, "takeoff complete")
                 return [0.0, 0.0, 0.0]
-            return [0.0, 0.0, max(-1.5, (target - s.pos_ned_m[2]) * 1.5)]
+            if self.takeoff_since is None:
+                self.takeoff_since = self.t_s
+            if self.t_s - self.takeoff_since < self.p.takeoff_delay_s:  # spooling up
+                return [0.0, 0.0, 0.0]
+            return [0.0, 0.0, max(-self.p.takeoff_climb_m_s, (target - pos[2]) * 1.5)]
         if self.mode is Px4Mode.LAND and self.armed:
             # PX4's land mode descends over the point where it began, holding it horizontally
-            err = [self.hold_point[i] - s.pos_ned_m[i] for i in range(2)]
-            return [max(-2.0, min(2.0, 1.2 * e)) for e in err] + [0.7]
+            err = [self.hold_point[i] - pos[i] for i in range(2)]
+            return [max(-2.0, min(2.0, 1.2 * e)) for e in err] + [self.p.land_descent_m_s]
         # HOLD and everything else: hold position
-        err = [self.hold_point[i] - s.pos_ned_m[i] for i in range(3)]
+        err = [self.hold_point[i] - pos[i] for i in range(3)]
         return [max(-2.0, min(2.0, 1.2 * e)) for e in err]
+
+    def estimated_pos_ned_m(self) -> list[float]:
+        """Where PX4's estimator puts the vehicle: the truth plus the estimate's error."""
+        return [x + e for x, e in zip(self.state.pos_ned_m, self.pos_error_ned_m, strict=True)]
+
+    def _estimate_error(self, dt: float) -> None:
+        tau = self.p.position_error_tau_s
+        if tau <= 0 or not (self.p.position_error_m or self.p.position_error_z_m):
+            return
+        a = math.exp(-dt / tau)
+        w = math.sqrt(1 - a * a)
+        stds = (self.p.position_error_m, self.p.position_error_m, self.p.position_error_z_m)
+        for i, std in enumerate(stds):
+            self.pos_error_ned_m[i] = a * self.pos_error_ned_m[i] + w * std * self.rng.gauss(0, 1)
 
     def _physics(self, dt: float) -> None:
         t = self.t_s
@@ -160,7 +192,8 @@ class SimPX4:
         ):
             self._set_mode(Px4Mode.HOLD, "Offboard signal lost: holding")
         cmd = self._command_velocity()
-        if self.on_ground and self.armed and cmd[2] < -0.1:
+        lift_modes = (Px4Mode.TAKEOFF, Px4Mode.OFFBOARD)  # an armed vehicle idles otherwise
+        if self.on_ground and self.armed and cmd[2] < -0.1 and self.mode in lift_modes:
             self.on_ground = False
             self.flown = True
             self.landed_since = None
@@ -169,7 +202,9 @@ class SimPX4:
         params = self.p.dynamics
         if gust is not None:
             params = dynamics.DynamicsParams(**{**params.__dict__, "gust_m_s": gust.magnitude})
-        dynamics.step(self.state, params, cmd, t, dt, self.on_ground or not self.armed, drift)
+        self._estimate_error(dt)
+        dynamics.step(self.state, params, cmd, t, dt, self.on_ground or not self.armed, drift,
+                      self.rng)  # fmt: skip
         if self.setpoint_yaw is not None and self.mode is Px4Mode.OFFBOARD:
             self.state.yaw_rad = self.setpoint_yaw
         if not self.on_ground and self.state.pos_ned_m[2] >= -0.02 and cmd[2] >= 0:
@@ -177,6 +212,8 @@ class SimPX4:
         if self.armed and self.on_ground and self.landed_since is not None:
             # PX4: COM_DISARM_LAND after landing, COM_DISARM_PRFLT if it never took off
             limit = self.p.disarm_after_land_s if self.flown else self.p.disarm_preflight_s
+            if self.flown:
+                limit += self.p.land_detect_s
             if t - self.landed_since > limit:
                 self.armed = False
                 self.events.append((t, "disarmed on the ground"))
@@ -206,9 +243,11 @@ class SimPX4:
 
     def _set_mode(self, mode: Px4Mode, reason: str) -> None:
         if mode is Px4Mode.HOLD or (mode is Px4Mode.LAND and self.mode is not Px4Mode.LAND):
-            self.hold_point = list(self.state.pos_ned_m)
+            self.hold_point = self.estimated_pos_ned_m()
             if self.on_ground:
                 self.hold_point[2] = 0.0
+        if mode is Px4Mode.TAKEOFF and self.mode is not Px4Mode.TAKEOFF:
+            self.takeoff_since = None
         if mode is not self.mode:
             self.events.append((self.t_s, f"mode {self.mode.name} -> {mode.name}: {reason}"))
             if reason:
@@ -325,7 +364,9 @@ class SimPX4:
         self.flown = not self.on_ground
         self.landed_since = self.t_s if self.on_ground else None
         self.battery_action_done = max(1, self.battery.charge_state() - 1)
-        self.hold_point = list(self.state.pos_ned_m)
+        self.hold_point = self.estimated_pos_ned_m()
+        if self.on_ground:
+            self.home_down_m = self.hold_point[2]
         self.events.append((self.t_s, "armed"))
         return mavlink.MAV_RESULT_ACCEPTED
 
@@ -438,14 +479,14 @@ class SimPX4:
 
     def _local_position(self) -> None:
         s, pn, vn = self.state, self._position_noise(), self.p.velocity_noise_m_s
-        pos = [self._noisy(x, pn) for x in s.pos_ned_m]
-        vel = [self._noisy(v, vn) for v in s.ground_vel_ned_m_s]
+        pos = [self._noisy(x, pn) for x in self.estimated_pos_ned_m()]
+        vel = [self._noisy(v, vn) for v in s.estimated_vel_ned_m_s]
         if self._fault("nan_telemetry"):  # a broken estimator upstream
             pos = [math.nan] * 3
         self._out(self.mav.local_position_ned_encode(self._time_boot_ms(), *pos, *vel))
 
     def lat_lon(self) -> tuple[float, float]:
-        n, e, _ = self.state.pos_ned_m
+        n, e, _ = self.estimated_pos_ned_m()
         lat = self.p.home_lat_deg + math.degrees(n / EARTH_RADIUS_M)
         lon = self.p.home_lon_deg + math.degrees(
             e / (EARTH_RADIUS_M * math.cos(math.radians(self.p.home_lat_deg)))
@@ -455,7 +496,8 @@ class SimPX4:
     def _global_position(self) -> None:
         lat, lon = self.lat_lon()
         s = self.state
-        alt = self.p.home_alt_m - s.pos_ned_m[2]
+        down = self.estimated_pos_ned_m()[2]
+        alt = self.p.home_alt_m - down
         hdg = int((math.degrees(s.yaw_rad) % 360) * 100)
         self._out(
             self.mav.global_position_int_encode(
@@ -463,8 +505,8 @@ class SimPX4:
                 int(lat * 1e7),
                 int(lon * 1e7),
                 int(alt * 1000),
-                int(-s.pos_ned_m[2] * 1000),
-                *(int(v * 100) for v in s.ground_vel_ned_m_s),
+                int(-down * 1000),
+                *(int(v * 100) for v in s.estimated_vel_ned_m_s),
                 hdg,
             )
         )
@@ -521,9 +563,18 @@ class SimPX4:
             )
         )
 
+    def _detected_landed(self) -> bool:
+        if not self.on_ground:
+            return False
+        if not self.flown or self.landed_since is None:
+            return True
+        return self.t_s - self.landed_since >= self.p.land_detect_s
+
     def _extended_sys_state(self) -> None:
-        if self.on_ground:
+        if self._detected_landed():
             landed = mavlink.MAV_LANDED_STATE_ON_GROUND
+        elif self.on_ground:
+            landed = mavlink.MAV_LANDED_STATE_LANDING  # touched down, not yet detected
         elif self.mode is Px4Mode.TAKEOFF:
             landed = mavlink.MAV_LANDED_STATE_TAKEOFF
         elif self.mode is Px4Mode.LAND:

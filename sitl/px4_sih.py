@@ -141,6 +141,31 @@ PX4_SPEED_ERROR_FRACTION = 0.30
 PX4_POSITION_ERROR_M = 1.5
 
 
+def px4_agent_config(cfg: Any) -> Any:
+    """The agent's vehicle settings for PX4 (real SITL, or our vehicle fitted to it): the
+    measured error margins, no disturbance observer, PX4's estimator weighting."""
+    return cfg.model_copy(
+        update={
+            "vehicle": cfg.vehicle.model_copy(
+                update={
+                    "speed_error_fraction": max(
+                        cfg.vehicle.speed_error_fraction, PX4_SPEED_ERROR_FRACTION
+                    ),
+                    "position_error_m": max(cfg.vehicle.position_error_m, PX4_POSITION_ERROR_M),
+                    # PX4's velocity loop rejects wind itself (integral action; SIH has no
+                    # wind): the disturbance observer would only chase the mismatch between
+                    # PX4's response and its first-order model, and push commands to the cap
+                    # (a CI flight broke R1 by 0.06 km/h with it)
+                    "velocity_response_tau_s": 0.0,
+                    # PX4's smooth but self-inconsistent EKF2 output (estimation.py)
+                    "telemetry_position_std_m": PX4_TELEMETRY_STD[0],
+                    "telemetry_velocity_std_m_s": PX4_TELEMETRY_STD[1],
+                }
+            ),
+        }
+    )
+
+
 class Px4Process:
     """PX4 SITL SIH through its launcher, until `stop()` (idempotent, kills its group)."""
 
@@ -296,26 +321,12 @@ def fly_px4(
     modes = cfg.modes
     if low_battery:
         modes = modes.model_copy(update={"low_battery_percent": PX4_LOW_BATTERY_PERCENT})
+    cfg = px4_agent_config(cfg.model_copy(update={"modes": modes}))
     cfg = cfg.model_copy(
         update={
-            "modes": modes,
             "vehicle": cfg.vehicle.model_copy(
-                update={
-                    "connection_url": f"udpin://0.0.0.0:{14540 + i}",
-                    "speed_error_fraction": max(
-                        cfg.vehicle.speed_error_fraction, PX4_SPEED_ERROR_FRACTION
-                    ),
-                    "position_error_m": max(cfg.vehicle.position_error_m, PX4_POSITION_ERROR_M),
-                    # PX4's velocity loop rejects wind itself (integral action; SIH has no
-                    # wind): the disturbance observer would only chase the mismatch between
-                    # PX4's response and its first-order model, and push commands to the cap
-                    # (a CI flight broke R1 by 0.06 km/h with it)
-                    "velocity_response_tau_s": 0.0,
-                    # PX4's smooth but self-inconsistent EKF2 output (estimation.py)
-                    "telemetry_position_std_m": PX4_TELEMETRY_STD[0],
-                    "telemetry_velocity_std_m_s": PX4_TELEMETRY_STD[1],
-                }
-            ),
+                update={"connection_url": f"udpin://0.0.0.0:{14540 + i}"}
+            )
         }
     )
     px4 = Px4Process(launcher, i, out / "px4", battery_params(low_battery))

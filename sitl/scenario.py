@@ -136,6 +136,10 @@ class Scenario(_Strict):
     camera: Camera = Camera()
     faults: list[FaultSpec] = Field(default_factory=list)
     max_duration_s: Positive = 600.0
+    # the simulated vehicle: `lag` (first-order velocity response, exact telemetry) or
+    # `px4_fit` (fitted to PX4 SITL SIH: PX4's velocity loop on a drifting estimate; the
+    # agent then flies with the margins and estimator weights of its real-PX4 runs)
+    vehicle: Literal["lag", "px4_fit"] = "lag"
 
     def inside(self, p: NE, margin_m: float = 0.0) -> bool:
         (n0, e0), (sn, se) = self.world.origin_ne_m, self.world.size_ne_m

@@ -1,105 +1,220 @@
-"""How well the simulated vehicle (`sitl.dynamics`) matches real PX4: the setpoints a pilot
-sent to PX4 SITL replayed through our dynamics, against SIH's true velocity recorded in the
-same flight (`bench/px4_telemetry.py` writes the recording).
+"""Our simulated vehicle fitted to real PX4 SITL (SIH) on `sitl.legs`' open-loop schedule
+(issue 14, item 4; recordings in tests/data/px4_legs_*.npz by `bench/px4_legs.py`).
 
-`response_error` is the check (tests/sim/test_vehicle_fit.py); `fit` searches the velocity
-response time constant and the link delay that explain PX4's truth best, which is how
-`DynamicsParams.tau_s` is chosen.
+What PX4 showed (docs/BENCHMARKS.md "Simulated vehicle against PX4"):
+- PX4 flies its *estimate* of the velocity to the setpoint through a PI loop against SIH's
+  drag: the estimate reaches ~85 % of a step in 3 s and creeps on (the integrator). PX4's
+  default gains with SIH's default drag explain PX4's reported velocity to ~0.11 m/s RMS and
+  a free fit of the gains gains little (0.10 m/s), so the model keeps PX4's defaults.
+- The estimate's velocity is off the truth by 0.14-0.36 m/s (std per axis), correlated over
+  3-7 s, so the true vehicle drifts by metres from where the setpoints alone would take it
+  (two PX4 flights of the same schedule end their legs up to 3.3 m apart); the position
+  estimate stays within ~0.3 m of the truth (std), correlated over 4-7 s, with a barometric
+  height offset of ~0.5 m.
+- Take-off: ~3.3 s of spool-up after the command, then ~0.85 m/s of climb.
+
+`fitted()` applies these to `SimParams`; `loop_fit` re-derives the loop from recordings;
+`error_stats` measures the estimate's errors on a flight (PX4's or ours).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
-from pathlib import Path
+from dataclasses import replace
 
 import numpy as np
 
 from .dynamics import DynamicsParams, State, step
+from .legs import LegFlight, leg_starts_s, setpoint_at
+from .px4 import SimParams
+
+# fitted on the recordings (error_stats, pooled RMS over flights and horizontal axes)
+# (flights 1-4, 2026-12-20; flights 5-6 agree: velocity error 0.24-0.27 m/s per horizontal axis, e-fold 3.9-5.4 s;
+# vertical 0.10-0.21 m/s; position error 0.24-0.32 m, e-fold 5.2-5.8 s; vertical 0.34-0.63 m,
+# mostly the barometric offset; take-off 7.3-9.1 s; landing descent 0.41-0.56 m/s)
+FIT = {
+    "bias_xy_m_s": 0.25,
+    "bias_z_m_s": 0.165,
+    "bias_tau_s": 4.3,
+    # PX4's vertical error is not a free random walk (4 flights climbed 0.0-0.1 m/s, mean
+    # 0.05, at a zero vertical setpoint; a 2.7 s correlation walked ours into the ground):
+    # its size with a short correlation, and the steady climb
+    "bias_z_tau_s": 0.5,
+    "climb_drift_m_s": -0.05,
+    "position_error_m": 0.30,
+    "position_error_z_m": 0.45,
+    "position_error_tau_s": 5.4,
+    "takeoff_delay_s": 3.3,
+    "takeoff_climb_m_s": 0.85,
+    "land_descent_m_s": 0.47,
+    "land_detect_s": 2.9,  # touch-down -> ON_GROUND: 3.1 and 2.7 s (flights 5, 6)
+}
 
 
-@dataclass(frozen=True)
-class Recording:
-    setpoints: np.ndarray  # (k, 4): t_s, north/east/down m/s as sent
-    truth: np.ndarray  # (m, 7): t_s, north/east/down m, north/east/down m/s (SIH)
-    states: np.ndarray  # (n, 7): the same columns as PX4 reported them (EKF2)
+def fitted(p: SimParams | None = None) -> SimParams:
+    """`p` (default SimParams()) with the vehicle fitted to PX4 SIH: PX4's velocity loop on a
+    biased estimate, the estimate's position error, PX4's take-off."""
+    p = p or SimParams()
+    dyn = replace(p.dynamics, model="px4", bias_xy_m_s=FIT["bias_xy_m_s"],
+                  bias_z_m_s=FIT["bias_z_m_s"], bias_tau_s=FIT["bias_tau_s"],
+                  bias_z_tau_s=FIT["bias_z_tau_s"],
+                  climb_drift_m_s=FIT["climb_drift_m_s"])  # fmt: skip
+    return replace(
+        p,
+        dynamics=dyn,
+        position_error_m=FIT["position_error_m"],
+        position_error_z_m=FIT["position_error_z_m"],
+        position_error_tau_s=FIT["position_error_tau_s"],
+        takeoff_delay_s=FIT["takeoff_delay_s"],
+        takeoff_climb_m_s=FIT["takeoff_climb_m_s"],
+        land_descent_m_s=FIT["land_descent_m_s"],
+        land_detect_s=FIT["land_detect_s"],
+        position_noise_m=0.0,  # EKF2's output is smooth: its error is the slow one above
+    )
 
-    @staticmethod
-    def load(path: str | Path) -> Recording:
-        with np.load(path) as z:
-            return Recording(z["setpoints"], z["truth"], z["states"])
 
-    def airborne(self) -> tuple[float, float]:
-        """From the first offboard setpoint to the last one (take-off and landing are PX4's
-        own modes, not a response to our setpoints)."""
-        return float(self.setpoints[0, 0]), float(self.setpoints[-1, 0])
-
-
-def replay(rec: Recording, params: DynamicsParams, delay_s: float = 0.0) -> np.ndarray:
-    """Our vehicle's horizontal velocity at the truth's sample times (k, 2), started from
-    the true velocity at the first setpoint and driven by the setpoints sent (each applied
-    `delay_s` later: the link and PX4's loop)."""
-    t0, t1 = rec.airborne()
-    tt = rec.truth[:, 0]
-    sel = (tt >= t0) & (tt <= t1)
-    times = tt[sel]
+def replay_loop(f: LegFlight, dyn: DynamicsParams, delay_s: float = 0.05) -> np.ndarray:
+    """The schedule's setpoints through the velocity loop with no estimate error, from the
+    flight's reported velocity at offboard start: the model's velocity (k, 3) at the
+    flight's reported samples over the schedule."""
+    t0 = f.offboard_s
+    st = f.states
+    sel = (st[:, 0] >= t0) & (st[:, 0] <= t0 + leg_starts_s()[-1])
     s = State()
-    i0 = int(np.argmax(sel))
-    s.vel_ned_m_s = [float(rec.truth[i0, 4]), float(rec.truth[i0, 5]), 0.0]
-    sp_t = rec.setpoints[:, 0] + delay_s
-    dt = 0.005
-    out = np.zeros((len(times), 2))
-    t = t0
-    for k, target_t in enumerate(times):
-        while t < target_t:
-            j = int(np.searchsorted(sp_t, t, side="right")) - 1
-            cmd = [0.0, 0.0, 0.0] if j < 0 else [*rec.setpoints[j, 1:3], 0.0]
-            step(s, params, [float(cmd[0]), float(cmd[1]), 0.0], t, dt, False, False)
+    s.vel_ned_m_s = [float(x) for x in st[int(np.argmax(sel)), 4:7]]
+    s.pos_ned_m = [0.0, 0.0, -3.0]
+    dyn = replace(dyn, bias_xy_m_s=0.0, bias_z_m_s=0.0)
+    dt, t = 0.01, t0
+    out = np.zeros((int(sel.sum()), 3))
+    for k, target in enumerate(st[sel, 0]):
+        while t < target:
+            step(s, dyn, list(setpoint_at(t - t0 - delay_s)), t, dt, False, False)
             t += dt
-        out[k] = s.vel_ned_m_s[:2]
+        out[k] = s.vel_ned_m_s
     return out
 
 
-def response_error(
-    rec: Recording, params: DynamicsParams, delay_s: float = 0.0
-) -> dict[str, float]:
-    """RMS and p99 of |our velocity - SIH's true velocity| (m/s) over the offboard flight."""
-    t0, t1 = rec.airborne()
-    sel = (rec.truth[:, 0] >= t0) & (rec.truth[:, 0] <= t1)
-    err = np.linalg.norm(replay(rec, params, delay_s) - rec.truth[sel][:, 4:6], axis=1)
+def loop_error_m_s(flights: list[LegFlight], dyn: DynamicsParams) -> float:
+    """RMS of |model velocity - the flight's reported velocity| (horizontal, m/s)."""
+    errs = []
+    for f in flights:
+        st = f.states
+        sel = (st[:, 0] >= f.offboard_s) & (st[:, 0] <= f.offboard_s + leg_starts_s()[-1])
+        errs.append(np.linalg.norm(replay_loop(f, dyn)[:, :2] - st[sel, 4:6], axis=1))
+    e = np.concatenate(errs)
+    return float(np.sqrt(np.mean(e**2)))
+
+
+def loop_fit(flights: list[LegFlight]) -> dict[str, float]:
+    """Free fit of the loop's gains, drag and thrust lag (Nelder-Mead from PX4's defaults)."""
+    from scipy.optimize import minimize
+
+    base = DynamicsParams(model="px4")
+
+    def params(x: np.ndarray) -> DynamicsParams:
+        kp, ki, drag, tau, acc = (float(v) for v in x)
+        return replace(base, kp_xy=kp, ki_xy=ki, drag_per_s=drag, thrust_tau_s=tau,
+                       max_accel_m_s2=acc)  # fmt: skip
+
+    def cost(x: np.ndarray) -> float:
+        return 9.0 if np.min(x) <= 0 else loop_error_m_s(flights, params(x))
+
+    x0 = np.array([base.kp_xy, base.ki_xy, base.drag_per_s, base.thrust_tau_s,
+                   base.max_accel_m_s2])  # fmt: skip
+    r = minimize(cost, x0, method="Nelder-Mead", options={"maxiter": 200, "xatol": 1e-3})
+    names = ("kp_xy", "ki_xy", "drag_per_s", "thrust_tau_s", "max_accel_m_s2")
+    return {**dict(zip(names, (float(v) for v in r.x), strict=True)),
+            "rms_m_s": float(r.fun), "defaults_rms_m_s": cost(x0)}  # fmt: skip
+
+
+def error_stats(f: LegFlight) -> dict[str, float]:
+    """The reported state against the truth over the offboard schedule: velocity error and
+    position error, RMS per horizontal axis (pooled) and vertical, and their correlation
+    times (lag where the autocorrelation falls below 1/e, mean of the horizontal axes)."""
+    t = np.arange(f.offboard_s, f.land_s, 0.04)
+    est = np.stack([np.interp(t, f.states[:, 0], f.states[:, c]) for c in range(1, 7)], 1)
+    tru = np.stack([np.interp(t, f.truth[:, 0], f.truth[:, c]) for c in range(1, 7)], 1)
+    dv, dp = est[:, 3:] - tru[:, 3:], est[:, :3] - tru[:, :3]
+
+    def efold_s(x: np.ndarray) -> float:
+        y = x - x.mean()
+        ac = np.correlate(y, y, "full")[len(y) - 1 :]
+        return float(np.argmax(ac / ac[0] < np.exp(-1)) * 0.04)
+
+    def rms(x: np.ndarray) -> float:
+        return float(np.sqrt(np.mean(x**2)))
+
     return {
-        "rms_m_s": float(np.sqrt(np.mean(err**2))),
-        "p99_m_s": float(np.percentile(err, 99)),
-        "samples": float(len(err)),
+        "vel_error_xy_m_s": rms(dv[:, :2]),
+        "vel_error_z_m_s": rms(dv[:, 2]),
+        "vel_error_tau_s": float(np.mean([efold_s(dv[:, 0]), efold_s(dv[:, 1])])),
+        "pos_error_xy_m": rms(dp[:, :2]),
+        "pos_error_z_m": rms(dp[:, 2]),
+        "pos_error_tau_s": float(np.mean([efold_s(dp[:, 0]), efold_s(dp[:, 1])])),
     }
 
 
-def fit(
-    rec: Recording,
-    base: DynamicsParams | None = None,
-    taus_s: tuple[float, ...] = (0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.5, 0.6, 0.8),
-    delays_s: tuple[float, ...] = (0.0, 0.05, 0.1, 0.15, 0.2),
-    accels_m_s2: tuple[float, ...] = (1.0, 2.0, 3.0, 5.0),
-) -> dict[str, float]:
-    """Grid search of (tau, delay, acceleration limit) by RMS velocity error."""
-    base = base or DynamicsParams()
-    best: dict[str, float] | None = None
-    for tau in taus_s:
-        for delay in delays_s:
-            for acc in accels_m_s2:
-                e = response_error(rec, replace(base, tau_s=tau, max_accel_m_s2=acc), delay)
-                if best is None or e["rms_m_s"] < best["rms_m_s"]:
-                    best = {"tau_s": tau, "delay_s": delay, "max_accel_m_s2": acc, **e}
-    assert best is not None
-    return best
+def leg_misfit(legs: list[dict[str, float]], px4: list[list[dict[str, float]]]) -> dict[str, float]:
+    """Worst and mean |leg displacement along its command - PX4's mean| (m), and worst
+    |rise time / PX4's mean - 1| over the steps (`sitl.legs.controlled_legs` rows)."""
+    from .legs import LEGS
+
+    def along(leg: dict[str, float], k: int) -> float:
+        d = np.array(LEGS[k][1:]) if any(LEGS[k][1:]) else np.array(LEGS[k - 1][1:])
+        disp = np.array([leg["d_north_m"], leg["d_east_m"], leg["d_down_m"]])
+        return float(disp @ d / np.linalg.norm(d))
+
+    steps = [k for k in range(len(LEGS)) if k == 0 or LEGS[k][1:] != LEGS[k - 1][1:]]
+    pos = [abs(along(legs[k], k) - np.mean([along(f[k], k) for f in px4]))
+           for k in range(len(LEGS))]  # fmt: skip
+    rise = [abs(legs[k]["rise_s"] / np.mean([f[k]["rise_s"] for f in px4]) - 1) for k in steps]
+    return {"leg_error_max_m": float(max(pos)), "leg_error_mean_m": float(np.mean(pos)),
+            "rise_error_max": float(max(rise))}  # fmt: skip
+
+
+def report(flights: list[LegFlight], with_fit: bool = False) -> dict[str, object]:
+    """Everything docs/BENCHMARKS.md quotes: the loop on PX4's reported velocity, the legs
+    against PX4's mean (and PX4's own spread, each flight against the others), the
+    estimator's errors and take-off/landing, for the fitted and the old vehicle."""
+    from .legs import controlled_legs, flight_metrics, fly_sim
+
+    px4_legs = [controlled_legs(f) for f in flights]
+
+    def quiet(p: SimParams) -> SimParams:
+        return replace(p, dynamics=replace(p.dynamics, bias_xy_m_s=0.0, bias_z_m_s=0.0),
+                       position_error_m=0.0, position_error_z_m=0.0)  # fmt: skip
+
+    def mean(rows: list[dict[str, float]]) -> dict[str, float]:
+        return {k: float(np.nanmean([r[k] for r in rows])) for k in rows[0]}
+
+    out: dict[str, object] = {
+        "flights": len(flights),
+        "px4_spread": [
+            leg_misfit(px4_legs[i], px4_legs[:i] + px4_legs[i + 1 :]) for i in range(len(flights))
+        ],  # fmt: skip
+        "px4": [{**error_stats(f), **flight_metrics(f)} for f in flights],
+    }
+    for name, p in (("fitted", fitted()), ("lag", SimParams())):
+        sims = [fly_sim(replace(p, seed=k)) for k in range(6)]
+        out[name] = {
+            "loop_rms_m_s": loop_error_m_s(flights, p.dynamics),
+            **leg_misfit(controlled_legs(fly_sim(quiet(p))), px4_legs),
+            **mean([{**error_stats(s), **flight_metrics(s)} for s in sims]),
+        }
+    if with_fit:
+        out["loop_free_fit"] = loop_fit(flights)
+    return out
 
 
 def main() -> None:
-    """`python -m sitl.vehicle_fit [RECORDING]`: our vehicle against PX4's recorded truth."""
+    """`python -m sitl.vehicle_fit [--fit] [RECORDING...]`: the comparison as JSON."""
     import json
     import sys
+    from pathlib import Path
 
-    rec = Recording.load(sys.argv[1] if len(sys.argv) > 1 else "tests/data/px4_telemetry.npz")
-    print(json.dumps({"ours": response_error(rec, DynamicsParams()), "best_fit": fit(rec)}))
+    args = [a for a in sys.argv[1:] if a != "--fit"]
+    paths = args or sorted(str(p) for p in Path("tests/data").glob("px4_legs_*.npz"))
+    rep = report([LegFlight.load(p) for p in paths], with_fit="--fit" in sys.argv)
+    print(json.dumps(rep, indent=1))
 
 
 if __name__ == "__main__":

@@ -35,6 +35,7 @@ class Trial:
     out: str
     faults: tuple[tuple[tuple[str, Any], ...], ...] = ()  # added to the scenario's own
     fault_set: str = ""
+    vehicle: str | None = None  # the simulated vehicle, when not the scenario's
 
     @property
     def dir(self) -> Path:
@@ -108,6 +109,8 @@ def run_trial(trial: Trial) -> dict[str, Any]:
 
         extra = [FaultSpec(**dict(f)) for f in trial.faults]
         sc = sc.model_copy(update={"faults": [*sc.faults, *extra]})
+    if trial.vehicle is not None:
+        sc = sc.model_copy(update={"vehicle": trial.vehicle})
     d = trial.dir
     d.mkdir(parents=True, exist_ok=True)
     wall0 = time.perf_counter()
@@ -134,6 +137,7 @@ def plan_trials(
     configs: Sequence[str],
     out: Path,
     fault_sets: dict[str, list[dict[str, Any]]] | None = None,
+    vehicle: str | None = None,
 ) -> list[Trial]:
     """Trials over configurations x seeds (x fault sets: label `config/fault-set`)."""
     labels = [Path(c).stem for c in configs]
@@ -149,6 +153,7 @@ def plan_trials(
             str(out),
             tuple(tuple(sorted(f.items())) for f in faults),
             name,
+            vehicle,
         )
         for c, lab in zip(configs, labels, strict=True)
         for name, faults in sets.items()

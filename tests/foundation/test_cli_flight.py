@@ -51,6 +51,12 @@ def test_eval_refuses_bad_seeds(tmp_path: Path) -> None:
     assert res.exit_code == 2 and "--seeds" in res.output
 
 
+def test_sim_and_eval_refuse_an_unknown_vehicle(tmp_path: Path) -> None:
+    for cmd in ("sim", "eval"):
+        res = runner.invoke(app, [cmd, "--vehicle", "gazebo", "--out", str(tmp_path / cmd)])
+        assert res.exit_code == 2 and "'lag' or 'px4_fit'" in res.output, res.output
+
+
 def test_sim_refuses_a_non_empty_folder_that_is_not_a_record(tmp_path: Path) -> None:
     (tmp_path / "notes.txt").write_text("mine")
     res = runner.invoke(app, ["sim", "--scenario", "short", "--out", str(tmp_path)])

@@ -1,26 +1,159 @@
-"""Our simulated vehicle against real PX4 (issue 14, item 4): the setpoints of the recorded
-PX4 SITL flight (tests/data/px4_telemetry.npz) replayed through `sitl.dynamics`, compared
-with SIH's true velocity. The numbers are docs/BENCHMARKS.md's ("Simulated vehicle against
-PX4"): the simulator is not fitted yet, and this pins how far off it is."""
+"""Our simulated vehicle against real PX4 (issue 14, item 4): `sitl.legs`' open-loop schedule
+flown on PX4 SITL SIH (tests/data/px4_legs_*.npz, `python -m bench.px4_legs`) and on
+`sitl.px4.SimPX4`, compared on what is repeatable from flight to flight.
+
+PX4's true track is not repeatable: its estimator's velocity error (0.25 m/s, correlated over
+seconds) carries the truth metres away, and two PX4 flights of the same schedule end their
+legs up to 3.3 m apart. So the fit is judged in two parts: the velocity loop on what PX4's
+controller closes on (its reported velocity: each leg's displacement along the commanded
+axis and its rise time, as close to PX4's mean as PX4's own flights are to each other),
+and the estimator's errors by their size and correlation time, which the simulated vehicle
+must reproduce over seeds. Each check also fails for the old first-order vehicle, which
+shows it can fail."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+from functools import cache
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from sitl.dynamics import DynamicsParams
-from sitl.vehicle_fit import Recording, response_error
+from sitl.legs import LEGS, LegFlight, controlled_legs, flight_metrics, fly_sim, leg_starts_s
+from sitl.px4 import SimParams
+from sitl.vehicle_fit import error_stats, fitted, loop_error_m_s
 
-DATA = Path(__file__).resolve().parents[1] / "data" / "px4_telemetry.npz"
+DATA = Path(__file__).resolve().parents[1] / "data"
+FLIGHTS = [LegFlight.load(p) for p in sorted(DATA.glob("px4_legs_*.npz"))]
+STEPS = [k for k in range(len(LEGS)) if k == 0 or LEGS[k][1:] != LEGS[k - 1][1:]]
 
 
-def test_our_vehicle_against_px4s_truth_as_documented() -> None:
-    rec = Recording.load(DATA)
-    ours = response_error(rec, DynamicsParams())
-    assert ours["samples"] > 800
-    assert ours["rms_m_s"] == pytest.approx(0.48, abs=0.02)
-    # PX4's true velocity answers setpoints far more slowly than our 0.35 s response: a 1 s
-    # response explains it better (still 0.37 m/s RMS: PX4 flies on its own estimate)
-    slow = response_error(rec, DynamicsParams(tau_s=1.0))
-    assert slow["rms_m_s"] < ours["rms_m_s"] - 0.08
+@cache
+def _fitted_flight(seed: int) -> LegFlight:
+    return fly_sim(replace(fitted(), seed=seed))
+
+
+@cache
+def _old_flight(seed: int) -> LegFlight:
+    return fly_sim(SimParams(seed=seed))
+
+
+def _deterministic(p: SimParams) -> SimParams:
+    """The vehicle without its estimator's random errors: the loop alone."""
+    return replace(p, dynamics=replace(p.dynamics, bias_xy_m_s=0.0, bias_z_m_s=0.0),
+                   position_error_m=0.0, position_error_z_m=0.0)  # fmt: skip
+
+
+def _along(leg: dict[str, float], k: int) -> float:
+    """A leg's displacement along its commanded direction (stops: the previous leg's)."""
+    d = np.array(LEGS[k][1:]) if any(LEGS[k][1:]) else np.array(LEGS[k - 1][1:])
+    disp = np.array([leg["d_north_m"], leg["d_east_m"], leg["d_down_m"]])
+    return float(disp @ d / np.linalg.norm(d))
+
+
+def _misfit(legs: list[dict[str, float]], px4: list[list[dict[str, float]]]) -> tuple[float, float]:
+    """Worst |leg displacement along the command - PX4's mean| (m) and worst rise-time
+    ratio |legs / PX4's mean - 1| over the steps."""
+    pos = max(abs(_along(legs[k], k) - np.mean([_along(f[k], k) for f in px4]))
+              for k in range(len(LEGS)))  # fmt: skip
+    rise = max(abs(legs[k]["rise_s"] / np.mean([f[k]["rise_s"] for f in px4]) - 1)
+               for k in STEPS)  # fmt: skip
+    return float(pos), float(rise)
+
+
+def _loop_misfit(p: SimParams) -> tuple[float, float]:
+    return _misfit(controlled_legs(fly_sim(_deterministic(p))),
+                   [controlled_legs(f) for f in FLIGHTS])  # fmt: skip
+
+
+def _px4_spread() -> tuple[float, float]:
+    """How far each PX4 flight is from the mean of the others, worst over flights: the
+    closest a model of PX4 can be asked to come."""
+    px4 = [controlled_legs(f) for f in FLIGHTS]
+    loo = [_misfit(px4[i], px4[:i] + px4[i + 1 :]) for i in range(len(px4))]
+    return max(p for p, _ in loo), max(r for _, r in loo)
+
+
+def test_the_recordings_are_px4_flights_of_the_schedule() -> None:
+    assert len(FLIGHTS) >= 3
+    for f in FLIGHTS:
+        assert f.land_s - f.offboard_s >= leg_starts_s()[-1] - 0.1
+        assert len(f.truth) > 1500 and len(f.states) > 1800
+
+
+def test_px4s_velocity_loop_explains_what_px4s_controller_flew() -> None:
+    ours = loop_error_m_s(FLIGHTS, fitted().dynamics)
+    old = loop_error_m_s(FLIGHTS, DynamicsParams())
+    assert ours < 0.13, ours
+    assert old > 1.6 * ours, (old, ours)
+
+
+def test_each_leg_flies_like_px4_on_its_controlled_velocity() -> None:
+    # PX4 repeats itself to 0.63 m and 48 % (docs/BENCHMARKS.md): the issue's 0.3 m / 30 %
+    # is tighter than PX4's own flight-to-flight spread, so the bound is that spread
+    spread_m, spread_rise = _px4_spread()
+    pos_m, rise = _loop_misfit(fitted())
+    assert pos_m <= spread_m and rise <= spread_rise, (pos_m, rise, spread_m, spread_rise)
+    assert rise <= 0.3, rise  # the issue's 30 %; measured 26 %
+    assert pos_m <= 0.5, pos_m  # the issue's 0.3 m is missed: measured 0.41 m (mean 0.18)
+    old_pos_m, old_rise = _loop_misfit(SimParams())
+    assert old_pos_m > spread_m, (old_pos_m, spread_m)
+    assert old_rise > spread_rise, (old_rise, spread_rise)
+
+
+def _errors(flights: list[LegFlight]) -> dict[str, float]:
+    stats = [error_stats(f) for f in flights]
+    return {k: float(np.mean([s[k] for s in stats])) for k in stats[0]}
+
+
+@pytest.mark.parametrize("key", ["vel_error_xy_m_s", "vel_error_tau_s", "pos_error_xy_m",
+                                 "pos_error_tau_s", "vel_error_z_m_s"])  # fmt: skip
+def test_the_estimators_errors_are_px4s_in_size_and_correlation(key: str) -> None:
+    px4 = _errors(FLIGHTS)[key]
+    ours = _errors([_fitted_flight(s) for s in range(6)])[key]
+    assert ours == pytest.approx(px4, rel=0.3), (ours, px4)
+    old = _errors([_old_flight(s) for s in range(2)])[key]
+    assert old != pytest.approx(px4, rel=0.3), (old, px4)
+
+
+def test_takeoff_and_landing_are_as_slow_as_on_px4() -> None:
+    px4 = [flight_metrics(f) for f in FLIGHTS]
+    ours = [flight_metrics(_fitted_flight(s)) for s in range(6)]
+    old = flight_metrics(_old_flight(0))
+    for key in ("takeoff_s", "descent_m_s", "land_detect_s"):
+        want = float(np.nanmean([m[key] for m in px4]))
+        got = float(np.mean([m[key] for m in ours]))
+        assert got == pytest.approx(want, rel=0.3), (key, got, want)
+        assert old[key] != pytest.approx(want, rel=0.3), (key, old[key], want)
+
+
+def test_a_px4_fit_scenario_flies_the_fitted_vehicle_and_the_agent_as_on_px4() -> None:
+    from agent.config import load_config
+    from sitl.lockstep_flight import vehicle_params
+    from sitl.px4_sih import PX4_POSITION_ERROR_M, px4_agent_config
+    from sitl.scenario import load_scenario, scenario_path
+
+    sc = load_scenario(scenario_path("paper"))
+    assert vehicle_params(sc, 0).dynamics.model == "lag"  # the default stays the fast one
+    p = vehicle_params(sc.model_copy(update={"vehicle": "px4_fit"}), 0)
+    assert p.dynamics.model == "px4" and p.position_error_m > 0 and p.takeoff_delay_s > 0
+    assert p.dynamics.wind_north_m_s == sc.wind.north_m_s  # the scenario's wind kept
+    cfg = px4_agent_config(load_config("config/agent.yaml"))
+    assert cfg.vehicle.position_error_m >= PX4_POSITION_ERROR_M
+    assert cfg.vehicle.velocity_response_tau_s == 0.0
+
+
+def test_px4s_loop_rejects_a_steady_wind_where_the_old_vehicle_leaked_it() -> None:
+    from sitl.dynamics import State, step
+
+    def drift_m_s(p: DynamicsParams) -> float:
+        s = State(pos_ned_m=[0.0, 0.0, -5.0])
+        for k in range(3000):  # 30 s hovering at a zero setpoint
+            step(s, p, [0.0, 0.0, 0.0], k * 0.01, 0.01, False, False)
+        return float(np.hypot(*s.ground_vel_ned_m_s[:2]))
+
+    wind = {"wind_north_m_s": 2.0, "wind_east_m_s": 1.0}
+    assert drift_m_s(DynamicsParams(model="px4", **wind)) < 0.02  # the integrator
+    assert drift_m_s(DynamicsParams(**wind)) > 0.3  # 0.15 x the wind, for ever
