@@ -139,10 +139,10 @@ def leg_metrics(f: LegFlight, source: str = "truth") -> list[dict[str, float]]:
 
 def flight_metrics(f: LegFlight) -> dict[str, float]:
     """Take-off (command -> 95 % of the height the vehicle settled at before offboard, on
-    the truth), landing (land command -> touch-down on the truth, and the mean descent rate
-    to it from 1 m or more; -> the vehicle reporting itself landed (and how long after the
-    touch-down), and disarmed: nan if it never did), and the height drift over the schedule's horizontal legs (m/s of climb at a
-    zero vertical setpoint, truth)."""
+    the truth); landing (land command -> touch-down on the truth, and the mean descent rate
+    to it from 1 m or more; -> the vehicle reporting itself landed, and how long after the
+    touch-down; -> disarmed: nan if it never did); the height drift over the schedule's
+    horizontal legs (m/s of climb at a zero vertical setpoint, truth)."""
     tt, down = f.truth[:, 0], f.truth[:, 3]
     before = tt < f.takeoff_s
     ground = float(np.median(down[before])) if before.any() else 0.0

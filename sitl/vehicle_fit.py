@@ -27,10 +27,11 @@ from .dynamics import DynamicsParams, State, step
 from .legs import LegFlight, leg_starts_s, setpoint_at
 from .px4 import SimParams
 
-# fitted on the recordings (error_stats, pooled RMS over flights and horizontal axes)
-# (flights 1-4, 2026-12-20; flights 5-6 agree: velocity error 0.24-0.27 m/s per horizontal axis, e-fold 3.9-5.4 s;
+# fitted on the recordings (error_stats, pooled RMS over flights and horizontal axes):
+# flights 1-4, 2026-12-20, velocity error 0.24-0.27 m/s per horizontal axis, e-fold 3.9-5.4 s;
 # vertical 0.10-0.21 m/s; position error 0.24-0.32 m, e-fold 5.2-5.8 s; vertical 0.34-0.63 m,
-# mostly the barometric offset; take-off 7.3-9.1 s; landing descent 0.41-0.56 m/s)
+# mostly the barometric offset; take-off 7.3-9.1 s; landing descent 0.41-0.56 m/s. Flights
+# 5-6 (recorded later) agree.
 FIT = {
     "bias_xy_m_s": 0.25,
     "bias_z_m_s": 0.165,
