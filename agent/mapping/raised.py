@@ -139,10 +139,6 @@ def hidden_behind(
     h, w = mask.shape
     if not mask.any():
         return np.zeros_like(mask)
-    if ground_ne is None:
-        vv, uu = np.mgrid[0:h, 0:w]
-        uv = np.column_stack([uu.ravel(), vv.ravel()]).astype(np.float64)
-        ground_ne = image_to_ground(intr, mount, pose, uv).reshape(h, w, 2)
     below = np.zeros_like(mask)
     below[:-1] = mask[1:]
     bottom = mask & ~below  # the lowest pixel of each run in its column
@@ -150,6 +146,18 @@ def hidden_behind(
     idx = np.where(bottom, rows, h)
     nearest = np.minimum.accumulate(idx[::-1], axis=0)[::-1]  # the run's bottom row
     nearest = np.minimum(nearest, h - 1)
-    base = np.take_along_axis(ground_ne, nearest[:, :, None].repeat(2, axis=2), axis=0)
-    dist = np.linalg.norm(ground_ne - base, axis=2)
-    return np.asarray(mask & ~(dist <= depth_m))
+    vv, uu = np.nonzero(mask)  # only the blob's pixels and their runs' bottoms matter
+    if ground_ne is None:
+        # both ends of each distance are blob pixels: project just those (a whole frame
+        # was 9 ms of the 28 this took per frame and label on 2 cores)
+        pix = np.column_stack([uu, vv]).astype(np.float64)
+        base_pix = np.column_stack([uu, nearest[vv, uu]]).astype(np.float64)
+        pts = image_to_ground(intr, mount, pose, np.concatenate([pix, base_pix]))
+        here, base = pts[: len(vv)], pts[len(vv) :]
+    else:
+        here, base = ground_ne[vv, uu], ground_ne[nearest[vv, uu], uu]
+    d = here - base
+    dist = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
+    out = np.zeros_like(mask)
+    out[vv, uu] = ~(dist <= depth_m)
+    return out

@@ -117,3 +117,27 @@ def test_a_tall_obstacle_is_mapped_from_where_it_meets_the_ground(setup) -> None
     # histogram 0.71 m); cut, the tree stays within 0.5 m of its crown and is still mapped
     assert full > cut + 0.2
     assert cut < 0.5 and cells > 20
+
+
+def test_hidden_behind_projects_only_the_blob_and_matches_the_whole_frame() -> None:
+    """The blob-only projection gives the same pixels as projecting the whole frame."""
+    from agent.mapping.camera_model import Intrinsics, Mount, image_to_ground
+    from agent.mapping.raised import hidden_behind
+
+    intr, mount = Intrinsics(160, 120, 140.0, 140.0, 80.0, 60.0), Mount(45.0)
+    vv, uu = np.mgrid[0:120, 0:160]
+    uv = np.column_stack([uu.ravel(), vv.ravel()]).astype(np.float64)
+    rng = np.random.default_rng(3)
+    hidden = 0
+    for _ in range(12):
+        pose = Pose(*rng.uniform(-5, 5, 2), -rng.uniform(2, 8), rng.uniform(-3, 3))
+        prob = np.zeros((120, 160))
+        for _ in range(3):
+            r, c = rng.integers(0, 110, 2)
+            prob[r : r + rng.integers(3, 60), c : c + rng.integers(3, 40)] = 1.0
+        whole = image_to_ground(intr, mount, pose, uv).reshape(120, 160, 2)
+        want = hidden_behind(prob, 2.0, intr, mount, pose, ground_ne=whole)
+        got = hidden_behind(prob, 2.0, intr, mount, pose)
+        assert np.array_equal(got, want)
+        hidden += int(got.sum())
+    assert hidden > 0  # the frames do hide pixels: the comparison is not of empty masks
