@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import math
-import tempfile
 import time
 from pathlib import Path
 
@@ -22,7 +21,7 @@ import numpy as np
 from agent.link import VelocitySetpoint
 from agent.vehicle import MavsdkVehicle
 from sitl.legs import SETPOINT_HZ, TAKEOFF_ALT_M, LegFlight, leg_starts_s, setpoint_at
-from sitl.px4_sih import Px4Process, TruthSample, TruthTap, default_launcher, free_instance
+from sitl.px4_sih import TruthSample, TruthTap, px4_with_truth
 
 
 async def _fly(instance: int, truth: TruthTap) -> LegFlight:
@@ -98,18 +97,8 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("tests/data/px4_legs.npz"))
     ap.add_argument("--launcher", type=Path, default=None)
     args = ap.parse_args()
-    launcher = args.launcher or default_launcher()
-    instance = free_instance(4)
-    with tempfile.TemporaryDirectory() as work:
-        px4 = Px4Process(launcher, instance, Path(work) / "px4", {"COM_LOW_BAT_ACT": "0"})
-        truth = TruthTap(19410 + instance)
-        try:
-            px4.wait_ready()
-            truth.start().wait()
-            flight = asyncio.run(_fly(instance, truth))
-        finally:
-            truth.close()
-            px4.stop()
+    with px4_with_truth(args.launcher) as (instance, truth):
+        flight = asyncio.run(_fly(instance, truth))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     flight.save(args.out, f"PX4 SITL SIH via MAVSDK, sitl.legs schedule, {time.strftime('%F')}")
     print(f"{args.out}: {len(flight.states)} state, {len(flight.truth)} truth samples; "

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import tempfile
 import time
 from pathlib import Path
 
@@ -25,7 +24,7 @@ from agent.link import VelocitySetpoint
 from agent.pilot import Pilot, PilotConfig
 from agent.planning.trajectory import parameterise
 from agent.vehicle import MavsdkVehicle
-from sitl.px4_sih import Px4Process, TruthSample, TruthTap, default_launcher, free_instance
+from sitl.px4_sih import TruthSample, TruthTap, px4_with_truth
 
 # legs flown from the take-off point (north, east m), each ending in a full stop, at the
 # normal mode's route speed and twice its acceleration (the hardest the agent commands)
@@ -92,18 +91,8 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("tests/data/px4_telemetry.npz"))
     ap.add_argument("--launcher", type=Path, default=None)
     args = ap.parse_args()
-    launcher = args.launcher or default_launcher()
-    instance = free_instance(4)
-    with tempfile.TemporaryDirectory() as work:
-        px4 = Px4Process(launcher, instance, Path(work) / "px4", {"COM_LOW_BAT_ACT": "0"})
-        truth = TruthTap(19410 + instance)
-        try:
-            px4.wait_ready()
-            truth.start().wait()
-            states, truths, setpoints = asyncio.run(_record(instance, truth))
-        finally:
-            truth.close()
-            px4.stop()
+    with px4_with_truth(args.launcher) as (instance, truth):
+        states, truths, setpoints = asyncio.run(_record(instance, truth))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(
         args.out,

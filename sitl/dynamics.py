@@ -8,7 +8,7 @@
   linear drag on the air-relative velocity (SIH's SIH_KDV), and the estimate's error as a
   Gauss-Markov velocity bias: the vehicle flies the setpoint minus that bias, which is why
   PX4's truth wanders from what PX4 reports. Wind is a force through the drag, which the
-  integrator rejects (no permanent leak); the vertical drift is the vertical bias.
+  integrator rejects (no permanent leak); the vertical drift is the vertical bias's mean.
 
 Gusts are a velocity disturbance in `lag` and an air-velocity oscillation in `px4`.
 """
@@ -34,7 +34,7 @@ class DynamicsParams:
     wind_north_m_s: float = 0.0
     wind_east_m_s: float = 0.0
     # px4: the velocity loop (PX4 defaults MPC_XY_VEL_P_ACC 1.8, _I_ACC 0.4, MPC_Z_VEL_P_ACC
-    # 4, _I_ACC 2), SIH's drag per unit mass and the thrust response, fitted in sitl.legs
+    # 4, _I_ACC 2), SIH's drag per unit mass and the thrust response (sitl/vehicle_fit.py)
     kp_xy: float = 1.8
     ki_xy: float = 0.4
     kp_z: float = 4.0

@@ -23,8 +23,10 @@ import os
 import signal
 import socket
 import subprocess
+import tempfile
 import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -288,6 +290,27 @@ class TruthTap:
             self._thread.join(2)
         with contextlib.suppress(Exception):
             self._conn.close()
+
+
+@contextlib.contextmanager
+def px4_with_truth(
+    launcher: Path | None = None, first_instance: int = 4
+) -> Iterator[tuple[int, TruthTap]]:
+    """PX4 SITL SIH (PX4's own low-battery failsafe off) on a free instance with its
+    ground-truth tap listening, both stopped on exit: (instance, tap). For the recorders in
+    bench/ (px4_telemetry, px4_legs)."""
+    instance = free_instance(first_instance)
+    with tempfile.TemporaryDirectory() as work:
+        px4 = Px4Process(launcher or default_launcher(), instance, Path(work) / "px4",
+                         {"COM_LOW_BAT_ACT": "0"})  # fmt: skip
+        truth = TruthTap(19410 + instance)
+        try:
+            px4.wait_ready()
+            truth.start().wait()
+            yield instance, truth
+        finally:
+            truth.close()
+            px4.stop()
 
 
 def fly_px4(
