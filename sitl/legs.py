@@ -9,7 +9,7 @@ vertical setpoint, how long take-off and landing take.
 
 `bench/px4_legs.py` flies the schedule on PX4 SITL (SIH) through MAVSDK and writes
 `tests/data/px4_legs.npz`; `fly_sim` flies it on `sitl.px4.SimPX4` through MAVLink;
-`compare` is the check (tests/sim/test_vehicle_fit.py, docs/BENCHMARKS.md).
+`sitl.vehicle_fit` compares the two (tests/sim/test_vehicle_fit.py, docs/BENCHMARKS.md).
 """
 
 from __future__ import annotations
@@ -95,48 +95,6 @@ def _interp(a: np.ndarray, t: np.ndarray, col: int) -> np.ndarray:
     return np.interp(t, a[:, 0], a[:, col])
 
 
-def _settling_s(t: np.ndarray, v: np.ndarray, target: float, band: float) -> float:
-    """Seconds from t[0] until v stays within `band` of `target` for the rest of the leg."""
-    outside = np.abs(v - target) > band
-    if not outside.any():
-        return 0.0
-    last = int(np.nonzero(outside)[0][-1])
-    return float(t[min(last + 1, len(t) - 1)] - t[0])
-
-
-def leg_metrics(f: LegFlight, source: str = "truth") -> list[dict[str, float]]:
-    """Per leg, judged on `source` ("truth" or "states"): displacement over the leg (north,
-    east, down m), the settling time of the speed along the commanded axis (to within 10 %
-    of the step or 0.1 m/s), overshoot past the commanded speed (m/s), and for stops the
-    distance coasted after the zero setpoint."""
-    a = f.truth if source == "truth" else f.states
-    starts = f.offboard_s + leg_starts_s()
-    out = []
-    for k, (dur, n, e, d) in enumerate(LEGS):
-        t0, t1 = starts[k], starts[k] + dur
-        t = np.linspace(t0, t1, max(int(dur * 50), 2))
-        pos = np.stack([_interp(a, t, c) for c in (1, 2, 3)], axis=1)
-        vel = np.stack([_interp(a, t, c) for c in (4, 5, 6)], axis=1)
-        cmd = np.array([n, e, d])
-        prev = np.array(LEGS[k - 1][1:]) if k else np.zeros(3)
-        step = cmd - prev
-        axis = step / max(float(np.linalg.norm(step)), 1e-9)
-        along = vel @ axis
-        target = float(cmd @ axis)
-        band = max(0.1 * float(np.linalg.norm(step)), 0.1)
-        out.append(
-            {
-                "leg": float(k),
-                "d_north_m": float(pos[-1, 0] - pos[0, 0]),
-                "d_east_m": float(pos[-1, 1] - pos[0, 1]),
-                "d_down_m": float(pos[-1, 2] - pos[0, 2]),
-                "settling_s": _settling_s(t, along, target, band),
-                "overshoot_m_s": float(max(0.0, np.max((along - target) * np.sign(step @ axis)))),
-            }
-        )
-    return out
-
-
 def flight_metrics(f: LegFlight) -> dict[str, float]:
     """Take-off (command -> 95 % of the height the vehicle settled at before offboard, on
     the truth); landing (land command -> touch-down on the truth, and the mean descent rate
@@ -164,28 +122,6 @@ def flight_metrics(f: LegFlight) -> dict[str, float]:
         "land_detect_s": f.landed_s - f.land_s - touchdown_s,
         "disarmed_s": f.disarmed_s - f.land_s,
         "vertical_drift_m_s": float(drift),
-    }
-
-
-def compare(px4: LegFlight, sim: LegFlight) -> dict[str, float]:
-    """The differences the issue bounds: per leg, |end position difference| of the truth
-    (the legs' displacements compared, m) and settling time ratio sim / PX4 for the steps
-    whose settling PX4 shows (> 0.3 s)."""
-    a, b = leg_metrics(px4), leg_metrics(sim)
-    pos = [
-        math.dist(
-            (x["d_north_m"], x["d_east_m"], x["d_down_m"]),
-            (y["d_north_m"], y["d_east_m"], y["d_down_m"]),
-        )
-        for x, y in zip(a, b, strict=True)
-    ]
-    ratios = [y["settling_s"] / x["settling_s"] for x, y in zip(a, b, strict=True)
-              if x["settling_s"] > 0.3]  # fmt: skip
-    return {
-        "leg_position_error_max_m": max(pos),
-        "leg_position_error_mean_m": float(np.mean(pos)),
-        "settling_ratio_min": min(ratios),
-        "settling_ratio_max": max(ratios),
     }
 
 

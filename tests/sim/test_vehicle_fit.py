@@ -21,13 +21,12 @@ import numpy as np
 import pytest
 
 from sitl.dynamics import DynamicsParams
-from sitl.legs import LEGS, LegFlight, controlled_legs, flight_metrics, fly_sim, leg_starts_s
+from sitl.legs import LegFlight, controlled_legs, flight_metrics, fly_sim, leg_starts_s
 from sitl.px4 import SimParams
-from sitl.vehicle_fit import error_stats, fitted, loop_error_m_s
+from sitl.vehicle_fit import error_stats, fitted, leg_misfit, loop_error_m_s
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 FLIGHTS = [LegFlight.load(p) for p in sorted(DATA.glob("px4_legs_*.npz"))]
-STEPS = [k for k in range(len(LEGS)) if k == 0 or LEGS[k][1:] != LEGS[k - 1][1:]]
 
 
 @cache
@@ -46,21 +45,11 @@ def _deterministic(p: SimParams) -> SimParams:
                    position_error_m=0.0, position_error_z_m=0.0)  # fmt: skip
 
 
-def _along(leg: dict[str, float], k: int) -> float:
-    """A leg's displacement along its commanded direction (stops: the previous leg's)."""
-    d = np.array(LEGS[k][1:]) if any(LEGS[k][1:]) else np.array(LEGS[k - 1][1:])
-    disp = np.array([leg["d_north_m"], leg["d_east_m"], leg["d_down_m"]])
-    return float(disp @ d / np.linalg.norm(d))
-
-
 def _misfit(legs: list[dict[str, float]], px4: list[list[dict[str, float]]]) -> tuple[float, float]:
     """Worst |leg displacement along the command - PX4's mean| (m) and worst rise-time
     ratio |legs / PX4's mean - 1| over the steps."""
-    pos = max(abs(_along(legs[k], k) - np.mean([_along(f[k], k) for f in px4]))
-              for k in range(len(LEGS)))  # fmt: skip
-    rise = max(abs(legs[k]["rise_s"] / np.mean([f[k]["rise_s"] for f in px4]) - 1)
-               for k in STEPS)  # fmt: skip
-    return float(pos), float(rise)
+    m = leg_misfit(legs, px4)
+    return m["leg_error_max_m"], m["rise_error_max"]
 
 
 def _loop_misfit(p: SimParams) -> tuple[float, float]:
@@ -157,3 +146,55 @@ def test_px4s_loop_rejects_a_steady_wind_where_the_old_vehicle_leaked_it() -> No
     wind = {"wind_north_m_s": 2.0, "wind_east_m_s": 1.0}
     assert drift_m_s(DynamicsParams(model="px4", **wind)) < 0.02  # the integrator
     assert drift_m_s(DynamicsParams(**wind)) > 0.3  # 0.15 x the wind, for ever
+
+
+def _sim_px4(seed: int) -> tuple[object, object, list[float]]:
+    """A fitted SimPX4 on a manual clock, and a way to send it MAVLink commands."""
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from sitl.px4 import SimPX4
+
+    now = [0.0]
+    sim = SimPX4(replace(fitted(), seed=seed), lambda: now[0], lambda _b: None)
+    gcs = mavlink.MAVLink(None, srcSystem=245, srcComponent=190)
+
+    def cmd(c: int, *p: float) -> None:
+        q = [*p, *([0.0] * (7 - len(p)))]
+        sim.receive(gcs.command_long_encode(1, 1, c, 0, *q).pack(gcs))
+
+    return sim, cmd, now
+
+
+def _run(sim: object, now: list[float], seconds: float) -> list[float]:
+    """Advance; the true heights (m above ground) seen."""
+    heights = []
+    for _ in range(int(seconds / 0.01)):
+        now[0] += 0.01
+        sim.tick()  # type: ignore[attr-defined]
+        heights.append(-sim.state.pos_ned_m[2])  # type: ignore[attr-defined]
+    return heights
+
+
+def test_an_armed_fitted_vehicle_idles_on_the_ground_while_its_estimate_drifts() -> None:
+    from pymavlink.dialects.v20 import common as mavlink
+
+    for seed in range(6):
+        sim, cmd, now = _sim_px4(seed)
+        cmd(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        assert max(_run(sim, now, 9.0)) == 0.0, seed  # PX4 lifts off only when told to
+
+
+def test_the_fitted_vehicle_takes_off_to_its_height_above_home_as_estimated_at_arming() -> None:
+    from pymavlink.dialects.v20 import common as mavlink
+
+    for seed in range(6):
+        sim, cmd, now = _sim_px4(seed)
+        _run(sim, now, 3.0)  # the estimate's height error drifts on the ground
+        cmd(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        home = sim.estimated_pos_ned_m()[2]  # type: ignore[attr-defined]
+        cmd(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, float("nan"), float("nan"), float("nan"),
+            sim.p.home_alt_m + 5.0)  # type: ignore[attr-defined]  # fmt: skip
+        _run(sim, now, 20.0)
+        assert sim.mode.name == "HOLD", seed  # type: ignore[attr-defined]  # take-off complete
+        climbed = home - sim.hold_point[2]  # type: ignore[attr-defined]  # where it finished
+        assert climbed == pytest.approx(5.0, abs=0.1), (seed, climbed)
