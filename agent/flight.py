@@ -51,6 +51,9 @@ from .world_model import WorldModel, plan_margin_m
 
 log = get_logger("flight")
 ROUTE_SPEED_OF_CAP = 0.85  # routes are timed at this fraction of the shield's speed cap
+# the longest the new mode's rules wait after a switch for the vehicle to meet them (out of
+# the new buffer, under the new limit); the paper campaign's hand-overs take 0-2.5 s
+HANDOVER_MAX_S = 5.0
 STATE = ("north_m", "east_m", "down_m", "north_m_s", "east_m_s", "down_m_s")
 TrueState = Callable[[], tuple[float, float, float, float, float, float]]
 
@@ -431,16 +434,28 @@ class Flight:
         )
 
     def maybe_start_mode(self, dist_o_m: float, speed_kph: float) -> None:
-        """Hand the monitors over to the deferred mode once its rules can be met."""
+        """Hand the monitors over to the deferred mode once its rules can be met, and at the
+        latest `HANDOVER_MAX_S` after the switch (then judged wherever the vehicle is: a
+        vehicle that cannot leave the new buffer is not spared the new rules)."""
         mode = self._deferred
         if mode is None:
             return
         new = self.rules.modes[mode]
-        margin = plan_margin_m(self.world.grid.resolution_m) / 2  # for the belief's error
+        res = self.world.grid.resolution_m
+        # for the belief's error: the mapped tree edge sits 0.3-0.5 m off the true one (cell
+        # quantised). With half the route's margin the new rules started at the switch's
+        # sample 2.24 / 2.34 m from a tree on the belief, 1.92 / 1.87 m on the truth (R2 in
+        # low battery, campaign seeds 178 and 182); with the route's margin 182 started at
+        # 2.44 m believed, 1.98 m true. The route's margin and one cell
+        margin = plan_margin_m(res) + res
         # below the new limit with the shield's margin (the estimate reads low at speed; on
         # a vehicle with a measured speed error, by up to that fraction)
         true_kph = speed_kph * (1.0 + self.p.speed_error_fraction)
-        if dist_o_m < new.clearance_m + margin or true_kph >= 0.85 * new.speed_limit_kph:
+        switched_s = self.mode_switches[-1]["applied_t_s"] if self.mode_switches else -math.inf
+        overdue = self.clock.now() - switched_s >= HANDOVER_MAX_S
+        if not overdue and (
+            dist_o_m < new.clearance_m + margin or true_kph >= 0.85 * new.speed_limit_kph
+        ):
             return
         self._deferred = None
         self.finish_monitors()

@@ -2,7 +2,8 @@
 
 A 32x32x32 lookup table over quantised HSV holds each label's probability: with a fitted
 colour histogram (`histogram.ColourHistogram`, from `safenav perception calibrate`) its
-P(label | colour); else a Gaussian of the normalised HSV distance to the label's palette
+P(label | colour), with the palette's ellipses as the prior where the histogram saw little
+or nothing; else a Gaussian of the normalised HSV distance to the label's palette
 colour (hue wraps around). The per-pixel lookup is one indexing operation. A small
 morphological opening then removes speckle from each label.
 """
@@ -43,8 +44,16 @@ class ColorSegmenter:
             if missing:
                 fitted = list(self.histogram.labels)
                 raise SegmenterError(f"colour histogram has no label {missing}; fitted: {fitted}")
-            self._luts[labels] = self.histogram.lut(labels)
+            # the palette's ellipses as the prior: where the fitting frames never showed a
+            # colour (a stop sign in a brighter sun than any fitted), the ellipses decide
+            prior = self._ellipses(labels) if all(lab in self.palette for lab in labels) else None
+            self._luts[labels] = self.histogram.lut(labels, prior)
             return self._luts[labels]
+        self._luts[labels] = self._ellipses(labels)
+        return self._luts[labels]
+
+    def _ellipses(self, labels: tuple[str, ...]) -> np.ndarray:
+        """(n, BINS**3) probabilities from each label's palette colour and spread."""
         missing = [lab for lab in labels if lab not in self.palette]
         if missing:
             raise SegmenterError(
@@ -64,9 +73,7 @@ class ColorSegmenter:
             lut[..., k] = np.exp(-0.5 * d2)
         total = lut.sum(axis=3, keepdims=True)
         lut /= np.maximum(total, 1.0)  # probabilities of exclusive labels sum to at most 1
-        planar = np.ascontiguousarray(lut.reshape(BINS**3, len(labels)).T)  # (n, BINS^3)
-        self._luts[labels] = planar
-        return planar
+        return np.ascontiguousarray(lut.reshape(BINS**3, len(labels)).T)  # (n, BINS^3)
 
     def segment(self, frame_bgr: np.ndarray, labels: tuple[str, ...]) -> np.ndarray:
         frame = check_frame(frame_bgr)

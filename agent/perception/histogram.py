@@ -4,11 +4,14 @@ segmenter's lookup table.
 Each label's pixels are counted in the segmenter's own 32x32x32 HSV cells (full-range hue,
 as `ColorSegmenter.segment` indexes them), with one more row for every pixel of no fitted
 label (sky, poles), smoothed by a Gaussian of `sigma_bins` cells (hue wraps around), and
-divided by the smoothed total plus a pseudo-count, so a colour seldom seen is no label
-rather than a confident one. Unlike one HSV ellipse per label, a histogram keeps the several
-looks of a label (lit and shadowed grass) and the boundaries between labels that overlap:
-on held-out frames, grass 0.93 -> 0.99 IoU and tree 0.92 -> 0.87 (the tree label loses
-lit crown edges and no longer takes shadowed grass; docs/BENCHMARKS.md).
+divided by the smoothed total plus a pseudo-count whose weight goes to a prior (the
+palette's ellipses, in the colour segmenter): a colour seldom seen is not a confident
+label, and a colour never seen (a stop sign brighter than any in the fitting frames:
+campaign seed 153 flew past a sign it never mapped) is what the ellipses say rather than
+nothing. Unlike one HSV ellipse per label, a histogram keeps the several looks of a label
+(lit and shadowed grass) and the boundaries between labels that overlap: on held-out
+frames, grass 0.93 -> 0.99 IoU and tree 0.92 -> 0.87 (the tree label loses lit crown edges
+and no longer takes shadowed grass; docs/BENCHMARKS.md).
 
 The file (`.npz`) holds the integer counts, so a re-fit is compared exactly.
 """
@@ -41,9 +44,12 @@ class ColourHistogram:
     counts: np.ndarray  # (len(labels) + 1, BINS**3) int64; the last row: no fitted label
     sigma_bins: float = 0.5
 
-    def lut(self, labels: tuple[str, ...]) -> np.ndarray:
+    def lut(self, labels: tuple[str, ...], prior: np.ndarray | None = None) -> np.ndarray:
         """(n, BINS**3) float32 probabilities of `labels` (each must be fitted) per cell
-        (the colour segmenter caches it per label set)."""
+        (the colour segmenter caches it per label set). `prior` ((n, BINS**3), e.g. the
+        palette's ellipses) is what a cell holds before any count: the pseudo-count's weight
+        goes to it, so a colour never seen takes the prior and a colour seen often its
+        counts; without a prior a colour never seen is no label."""
         smooth = np.stack(
             [
                 gaussian_filter(
@@ -56,7 +62,13 @@ class ColourHistogram:
         )
         total = smooth.sum(axis=0) + PSEUDO_COUNT
         rows = [self.labels.index(lab) for lab in labels]
-        return np.ascontiguousarray((smooth[rows] / total).astype(np.float32))
+        num = smooth[rows]
+        if prior is not None:
+            prior = np.asarray(prior, np.float64)
+            if prior.shape != num.shape:
+                raise ValueError(f"prior has shape {prior.shape}; expected {num.shape}")
+            num = num + PSEUDO_COUNT * prior
+        return np.ascontiguousarray((num / total).astype(np.float32))
 
     def save(self, path: Path) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)

@@ -35,6 +35,13 @@ class RouteSettings:
     dt_s: float = 0.1
     crop_margin_m: float = 15.0
     pause_margin_s: float = 0.5
+    # a route stops at every mapped sign it passes within this distance: rule 4.1's 3 m plus
+    # the mapped sign's position error (up to ~0.6 m off the true one). Routes through the
+    # hedge gap passed 2.7 m from the true sign and 3.1-3.4 m from the mapped one, unstopped
+    # (R4.1 on the truth, campaign seeds 100 and 129). Only the planned stops use it: the
+    # belief's `stop_obs` stays at the rule's 3 m, so a hover 3-4 m from a sign asks nothing
+    # of PX4's hover speed (the reverted range margin, commit ec76d2c)
+    stop_approach_m: float = 4.0
     escape_max_m: float = 3.0
     initial_vel_ne_m_s: tuple[float, float] = (0.0, 0.0)  # the vehicle's velocity at the start
     # the rest of a stop-sign pause the vehicle is in (it stopped at a sign, which served it,
@@ -163,7 +170,7 @@ def plan_route(
 
     def with_stops(path: np.ndarray) -> tuple[np.ndarray, tuple[tuple[int, float], ...]]:
         p, stops = (
-            stops_at_signs(path, list(view.stop_signs), stop_pause)
+            stops_at_signs(path, list(view.stop_signs), stop_pause, settings.stop_approach_m)
             if stop_pause > 0
             else (path, ())
         )

@@ -128,6 +128,54 @@ def test_the_histogram_beats_the_ellipses_on_grass_in_shadow_and_keeps_the_trees
     assert found / total > 0.95, found / total
 
 
+def test_a_colour_the_histogram_never_saw_takes_the_ellipses_and_a_seen_one_its_counts() -> None:
+    """The pseudo-count's weight goes to the palette's ellipses: bright red (outside every
+    fitted frame) is a stop sign as the ellipses say, grey seen thousands of times keeps its
+    counts; without the prior the unseen red is no label."""
+    from agent.perception.histogram import ColourHistogram, colour_cells, fit_histogram
+    from agent.perception.palette import LabelColour
+
+    grey = np.full((32, 32, 3), 150, np.uint8)
+    hist = fit_histogram([grey], [np.zeros((32, 32), np.uint8)], ["sidewalk"], ["sidewalk"])
+    full = ColourHistogram(("sidewalk", "stop_sign"), np.vstack([hist.counts[:1], 0 * hist.counts]))
+    pal = {
+        "sidewalk": LabelColour((150, 150, 150), 90.0, 20.0, 30.0),
+        "stop_sign": LabelColour((30, 30, 200), 8.0, 40.0, 60.0),
+    }
+    labels = ("sidewalk", "stop_sign")
+    red = np.zeros((1, 1, 3), np.uint8)
+    red[:] = (40, 35, 235)  # brighter than the palette's sign
+    cell_red, cell_grey = int(colour_cells(red)[0, 0]), int(colour_cells(grey)[0, 0])
+    with_prior = ColorSegmenter(pal, histogram=full)._lut(labels)
+    assert with_prior[1, cell_red] > 0.5, with_prior[:, cell_red]
+    assert with_prior[0, cell_grey] > 0.99
+    without = full.lut(labels)
+    assert without[1, cell_red] == 0.0
+    with pytest.raises(ValueError, match="prior has shape"):
+        full.lut(labels, np.zeros((1, 3)))
+
+
+def test_a_stop_sign_in_a_brighter_sun_than_any_fitted_is_still_seen() -> None:
+    """Campaign seed 153's sun lights the plate brighter than every fitting frame: the
+    histogram alone labelled 59 of its 1137 pixels at 4 m and the flight passed the sign
+    unmapped (R4.1 on the truth); with the ellipses as the prior it finds most of them."""
+    from agent.evaluation.campaign import randomised
+    from sitl.camera_stream import _raycaster
+    from sitl.world import Scene
+
+    sc = load_scenario(scenario_path("paper"))
+    cfg = load_config(ROOT / "config" / "agent.yaml")
+    seg = ColorSegmenter(load_palette(COMMITTED), histogram=load_histogram(COMMITTED))
+    scene = Scene(randomised(sc, 153), seed=153)
+    rr = _raycaster(scene, cfg.camera, 153)
+    (sn, se) = scene.stop_signs[0]
+    img, lab = rr.render(sn - 4.0, se, -sc.altitude_m, 0.0)
+    truth = lab == RAY_LABELS.index("stop_sign")
+    found = seg.segment(img, FITTED)[..., FITTED.index("stop_sign")] > 0.5
+    assert truth.sum() > 500
+    assert (found & truth).sum() > 0.5 * truth.sum(), ((found & truth).sum(), truth.sum())
+
+
 def test_calibrate_command_writes_a_palette_the_config_loads(tmp_path: Path) -> None:
     sc = load_scenario(scenario_path("paper"))
     cfg = load_config(ROOT / "config" / "agent.yaml")
