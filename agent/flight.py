@@ -54,6 +54,18 @@ ROUTE_SPEED_OF_CAP = 0.85  # routes are timed at this fraction of the shield's s
 # the longest the new mode's rules wait after a switch for the vehicle to meet them (out of
 # the new buffer, under the new limit); the paper campaign's hand-overs take 0-2.5 s
 HANDOVER_MAX_S = 5.0
+
+
+def handover_margin_m(resolution_m: float) -> float:
+    """How far beyond the new mode's clearance the belief must put the vehicle before the
+    new rules start: the route's margin and one cell, for the belief's error (the mapped tree
+    edge sits 0.3-0.5 m off the true one, cell quantised). With half the route's margin the
+    new rules started at the switch's sample 2.24 / 2.34 m from a tree on the belief,
+    1.92 / 1.87 m on the truth (R2 in low battery, campaign seeds 178 and 182); with the
+    route's margin alone 182 started at 2.44 m believed, 1.98 m true."""
+    return plan_margin_m(resolution_m) + resolution_m
+
+
 STATE = ("north_m", "east_m", "down_m", "north_m_s", "east_m_s", "down_m_s")
 TrueState = Callable[[], tuple[float, float, float, float, float, float]]
 
@@ -441,13 +453,7 @@ class Flight:
         if mode is None:
             return
         new = self.rules.modes[mode]
-        res = self.world.grid.resolution_m
-        # for the belief's error: the mapped tree edge sits 0.3-0.5 m off the true one (cell
-        # quantised). With half the route's margin the new rules started at the switch's
-        # sample 2.24 / 2.34 m from a tree on the belief, 1.92 / 1.87 m on the truth (R2 in
-        # low battery, campaign seeds 178 and 182); with the route's margin 182 started at
-        # 2.44 m believed, 1.98 m true. The route's margin and one cell
-        margin = plan_margin_m(res) + res
+        margin = handover_margin_m(self.world.grid.resolution_m)
         # below the new limit with the shield's margin (the estimate reads low at speed; on
         # a vehicle with a measured speed error, by up to that fraction)
         true_kph = speed_kph * (1.0 + self.p.speed_error_fraction)

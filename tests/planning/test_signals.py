@@ -84,3 +84,29 @@ def test_corners_are_taken_slower() -> None:
     traj = parameterise(path[:4], 1.0, 0.5, -5.0, dt_s=0.05)
     at_corner = np.argmin(np.linalg.norm(traj.pos_ne_m - [10.0, 0.0], axis=1))
     assert traj.speed_m_s[at_corner] <= 0.5 + 0.02
+
+
+def test_a_route_stops_at_a_mapped_sign_just_beyond_the_rules_range(stop_view):
+    """A route passing 3.5 m from a mapped sign stops at it: the mapped sign sits up to
+    ~0.6 m off the true one, and routes through the hedge gap passed 2.7 m from the true
+    sign and over 3 m from the mapped one without stopping (R4.1 on the truth, campaign
+    seeds 100 and 129). With the rule's bare 3 m the same route does not stop."""
+    from dataclasses import replace
+
+    from agent.planning.route import RouteSettings, plan_route
+
+    sn, se = stop_view.stop_signs[0]
+    cost = np.ones((200, 120))  # 0.25 m cells: north -5..45, east -15..15, all free
+    settings = RouteSettings(speed_m_s=1.1, down_m=-5.0)
+    start, goal = (sn - 15.0, se - 3.5), (sn + 15.0, se - 3.5)
+
+    def route(s: RouteSettings):
+        return plan_route(cost, 0.25, (-5.0, -15.0), stop_view, RULES, start, goal, s)
+
+    r = route(settings)
+    assert settings.stop_approach_m >= 3.5
+    assert len(r.stops) == 1
+    d = np.hypot(r.trajectory.pos_ne_m[:, 0] - sn, r.trajectory.pos_ne_m[:, 1] - se)
+    stopped = np.hypot(*r.trajectory.vel_ne_m_s.T) < 1e-6
+    assert d[stopped].min() <= 0.6  # the stop is at the sign
+    assert route(replace(settings, stop_approach_m=3.0)).stops == ()

@@ -48,9 +48,10 @@ def _warp_world(tmp_path: Path) -> tuple[str, str]:
     return str(scen), str(conf)
 
 
-def _grid_planner_config(tmp_path: Path) -> str:
-    """The shipped agent config with the planner the 200-seed campaign flew (the grid planner
-    from scratch each round; with RRT-X seed 35 flies another route into the sign)."""
+def _shipped_config(tmp_path: Path, planner: str | None = None) -> str:
+    """The shipped agent config (paths made absolute), with `planner` when given: the grid
+    planner from scratch each round is what the 200-seed campaign flew before RRT-X (with
+    RRT-X seed 35 flies another route into the sign)."""
     import yaml
 
     cfg = yaml.safe_load((ROOT / "config" / "agent.yaml").read_text())
@@ -59,10 +60,15 @@ def _grid_planner_config(tmp_path: Path) -> str:
     palette = cfg["segmenter"].get("palette")
     if palette:
         cfg["segmenter"]["palette"] = str(ROOT / "config" / palette)
-    cfg["planning"]["planner"] = "grid"
-    conf = tmp_path / "agent-grid.yaml"
+    if planner:
+        cfg["planning"]["planner"] = planner
+    conf = tmp_path / f"agent-{planner or 'shipped'}.yaml"
     conf.write_text(yaml.safe_dump(cfg))
     return str(conf)
+
+
+def _grid_planner_config(tmp_path: Path) -> str:
+    return _shipped_config(tmp_path, "grid")
 
 
 def _trial(tmp_path: Path, seed: int) -> tuple[dict[str, Any], Any]:
@@ -201,3 +207,26 @@ def test_a_stop_sign_pause_stays_stopped_on_the_truth(
         assert _violations(summ, "R4.2", "normal") > 0
         return
     assert summ["goal_reached"] and summ["hard_violations"] == 0, json.dumps(summ["rules"])
+
+
+@pytest.mark.parametrize("fix", ["on", "removed"])
+def test_the_new_rules_start_where_the_truth_is_out_of_the_new_buffer(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fix: str
+) -> None:
+    """Seed 182 of the 200-seed ray-cast campaign: the switch came 1.6 m from a tree on the
+    truth with the mapped edge 0.5 m off; with half the route's margin (the code that flew
+    the campaign) the low-battery rules started 1.87 m from the tree on the truth (R2 in low
+    battery, -0.13 m). They now start once the belief is the route's margin and one cell
+    out of the new buffer."""
+    import agent.flight as flight
+    from agent.world_model import plan_margin_m
+
+    if fix == "removed":
+        monkeypatch.setattr(flight, "handover_margin_m", lambda res: plan_margin_m(res) / 2)
+    summ = run_trial(Trial("paper", _shipped_config(tmp_path), "agent", 182, str(tmp_path)))
+    assert summ["mode_switches"], "the trial switches to low battery"
+    if fix == "removed":
+        assert _violations(summ, "R2", "low_battery") > 0
+        return
+    assert _violations(summ, "R2", "low_battery") == 0, json.dumps(summ["rules"]["R2"])
+    assert summ["hard_violations"] == 0, json.dumps(summ["rules"])

@@ -296,3 +296,29 @@ def test_disk_full_mid_flight_is_logged_counted_and_dropped(
     assert run.outcome.record_lost["sample"] > 100
     rec = load_record(tmp_path)
     assert rec.events[-1]["kind"] == "end" and rec.events[-1]["record_lost"]["sample"] > 0
+
+
+# -- the new mode's rules start at the latest HANDOVER_MAX_S after the switch -----------
+@pytest.mark.parametrize("guard", ["on", "removed"])
+def test_the_new_rules_start_by_the_deadline_where_they_cannot_be_met(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, guard: str
+) -> None:
+    """The new mode's rules wait for the vehicle to meet them (out of the new buffer with
+    a margin, under the new limit), but never longer than `HANDOVER_MAX_S`: a vehicle that
+    cannot leave the buffer is judged by the new rules all the same. Here no position is
+    ever far enough out (an impossible margin); the rules still start on time."""
+    import agent.flight as flight
+
+    monkeypatch.setattr(flight, "handover_margin_m", lambda res: 1e6)
+    if guard == "removed":
+        monkeypatch.setattr(flight, "HANDOVER_MAX_S", float("inf"))
+    fly_lockstep(_short(), CFG, RULES, record_dir=tmp_path)
+    rec = load_record(tmp_path)
+    (switched,) = rec.events_of("mode_switched")
+    active = rec.events_of("rules_active")
+    if guard == "removed":
+        assert active == []
+        return
+    assert active and active[0]["mode"] == "low_battery"
+    wait = active[0]["t_s"] - switched["applied_t_s"]
+    assert flight.HANDOVER_MAX_S - 0.2 <= wait <= flight.HANDOVER_MAX_S + 0.2, wait
