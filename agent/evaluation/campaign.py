@@ -242,28 +242,32 @@ def aggregate_results(results: Iterable[dict[str, Any]]) -> dict[str, Any]:
                         continue
                     d = rules.setdefault(
                         f"{rid}/{mode}",
-                        {"values": [], "seeds": [], "kind": m["kind"], "triggered": 0},
+                        {"values": [], "seeds": [], "kind": m["kind"], "triggered": []},
                     )
                     d["values"].append(float(rho))
                     d["seeds"].append(run.get("seed"))
-                    d["triggered"] += bool(m.get("triggered", True))
+                    d["triggered"].append(bool(m.get("triggered", True)))
         table = {}
         for key, d in sorted(rules.items()):
             v = np.array(d["values"])
+            hit = np.array(d["triggered"], bool)
+            tested = v[hit]  # a vacuous run's margin (its condition never held) is no margin
             bad = v < 0
             k = int(bad.sum())
             table[key] = {
                 "kind": d["kind"],
                 "runs": len(v),
-                "triggered_runs": d["triggered"],  # the rest held vacuously (not tested)
-                "mean_robustness": float(v[np.isfinite(v)].mean())
-                if np.isfinite(v).any()
+                "triggered_runs": int(hit.sum()),  # the rest held vacuously (not tested)
+                # over the triggered runs only; None where the rule was never triggered
+                "mean_robustness": float(tested[np.isfinite(tested)].mean())
+                if np.isfinite(tested).any()
                 else None,
-                "worst": float(v.min()),
+                "worst": float(tested.min()) if len(tested) else None,
                 "mean_violation": float(-v[bad].mean()) if k else 0.0,
                 "violation_frequency": k / len(v),
                 "ci95": wilson(k, len(v)),
                 "values": [round(x, 4) if math.isfinite(x) else x for x in v.tolist()],
+                "triggered": d["triggered"],
                 "seeds": d["seeds"],
             }
         lat = [
@@ -281,7 +285,9 @@ def aggregate_results(results: Iterable[dict[str, Any]]) -> dict[str, Any]:
         hard = [v for v in table.values() if v["kind"] in ("hard", "map")]
         out[label] = {
             "fault_set": runs[0].get("fault_set", ""),
-            "worst_hard_robustness": min((v["worst"] for v in hard), default=None),
+            "worst_hard_robustness": min(
+                (v["worst"] for v in hard if v["worst"] is not None), default=None
+            ),
             "trials": len(runs),
             "completed": sum(bool(r.get("completed")) for r in runs),
             "goal_rate": float(np.mean([bool(r["goal_reached"]) for r in runs])),
@@ -352,9 +358,9 @@ def write_comparison(agg: dict[str, Any], out: Path) -> list[Path]:
     lines += perception_rows(agg, labels)
     lines += [
         "",
-        "Per rule and mode: mean robustness / worst / violation frequency [95 % CI] / "
-        "triggered in (runs where the rule's condition held at all; the others held it "
-        "vacuously, untested)",
+        "Per rule and mode: mean robustness / worst (both over the triggered runs) / "
+        "violation frequency [95 % CI] / triggered in (runs where the rule's condition held "
+        "at all; the others held it vacuously, untested)",
         "",
         "| rule/mode | " + " | ".join(labels) + " |",
         "|---|" + "---|" * len(labels),
@@ -367,6 +373,9 @@ def write_comparison(agg: dict[str, Any], out: Path) -> list[Path]:
                 cells.append("-")
                 continue
             lo, hi = r["ci95"]
+            if r.get("triggered_runs", r["runs"]) == 0:
+                cells.append(f"not triggered in any of {r['runs']} runs (untested)")
+                continue
             cells.append(
                 f"{_cell(r['mean_robustness'])} / {_cell(r['worst'])} / "
                 f"{r['violation_frequency']:.2f} [{lo:.2f}, {hi:.2f}] / "
@@ -377,9 +386,7 @@ def write_comparison(agg: dict[str, Any], out: Path) -> list[Path]:
     fig, ax = plt.subplots(figsize=(max(6, len(keys) * 1.2), 4))
     width = 0.8 / max(1, len(labels))
     for i, lab in enumerate(labels):
-        data = [
-            np.clip(agg[lab]["rules"].get(k, {"values": [np.nan]})["values"], -3, 3) for k in keys
-        ]
+        data = [_tested(agg[lab]["rules"].get(k)) for k in keys]
         pos = np.arange(len(keys)) + i * width
         ax.boxplot(
             data,
@@ -390,10 +397,18 @@ def write_comparison(agg: dict[str, Any], out: Path) -> list[Path]:
             label=lab,
         )
     ax.axhline(0, color="grey", lw=0.5)
+    untested = {
+        k
+        for k in keys
+        if all(agg[lab]["rules"].get(k, {}).get("triggered_runs", 1) == 0 for lab in labels)
+    }
     ax.set_xticks(
-        np.arange(len(keys)) + width * (len(labels) - 1) / 2, keys, rotation=45, fontsize=7
+        np.arange(len(keys)) + width * (len(labels) - 1) / 2,
+        [f"{k}\n(not triggered)" if k in untested else k for k in keys],
+        rotation=45,
+        fontsize=7,
     )
-    ax.set_ylabel("robustness per trial (clipped +-3)")
+    ax.set_ylabel("robustness per triggered trial (clipped +-3)")
     ax.legend(fontsize=7)
     p = out / "worst_robustness.png"
     fig.savefig(p, dpi=110, bbox_inches="tight")
@@ -424,6 +439,16 @@ def write_comparison(agg: dict[str, Any], out: Path) -> list[Path]:
     lines += [""] + [f"![{f.stem}]({f.name})" for f in figs]
     (out / "comparison.md").write_text("\n".join(lines) + "\n")
     return figs
+
+
+def _tested(rule: dict[str, Any] | None) -> np.ndarray:
+    """A rule's robustness in the runs that triggered it, clipped for the box plot (a NaN
+    where none did: an empty box, labelled untested)."""
+    if rule is None:
+        return np.array([np.nan])
+    v = np.asarray(rule["values"], float)
+    hit = np.asarray(rule.get("triggered", [True] * len(v)), bool)
+    return np.clip(v[hit], -3, 3) if hit.any() else np.array([np.nan])
 
 
 def perception_rows(agg: dict[str, Any], labels: list[str]) -> list[str]:

@@ -61,6 +61,36 @@ def test_small_campaign_aggregates(campaign: tuple[Path, list[dict]]) -> None:
     assert "| R2/normal |" in (out / "comparison.md").read_text()
 
 
+def _run(seed: int, r41: float, triggered: bool) -> dict:
+    """A trial summary as `run_trial` returns it, with one rule's numbers."""
+    rule = {"robustness": r41, "kind": "hard", "triggered": triggered}
+    return {
+        "label": "agent", "seed": seed, "goal_reached": True, "hard_violations": 0,
+        "duration_s": 60.0, "mode_switches": [], "completed": True,
+        "rules": {"R4.1": {"normal": rule}},
+    }  # fmt: skip
+
+
+def test_vacuous_runs_give_no_margin(tmp_path: Path) -> None:
+    """A run whose rule condition never held (no stop sign met) passed vacuously: its +0.5 is
+    no margin. Mean and worst robustness are over the triggered runs; a rule no run
+    triggered reads "not triggered", in the table and under the box plot."""
+    runs = [_run(0, 0.1, True), _run(1, 0.5, False), _run(2, 0.3, True)]
+    r = aggregate_results(runs)["agent"]["rules"]["R4.1/normal"]
+    assert r["triggered_runs"] == 2 and r["runs"] == 3
+    assert r["mean_robustness"] == pytest.approx(0.2) and r["worst"] == pytest.approx(0.1)
+    assert r["triggered"] == [True, False, True] and r["violation_frequency"] == 0.0
+    none = aggregate_results([_run(0, 0.5, False), _run(1, 0.5, False)])
+    n = none["agent"]["rules"]["R4.1/normal"]
+    assert n["mean_robustness"] is None and n["worst"] is None
+    assert none["agent"]["worst_hard_robustness"] is None
+    write_comparison(none, tmp_path)
+    assert (
+        "| R4.1/normal | not triggered in any of 2 runs (untested) |"
+        in (tmp_path / "comparison.md").read_text()
+    )
+
+
 def test_dask_local_cluster(tmp_path: Path) -> None:
     distributed = pytest.importorskip("distributed")
     trials = plan_trials("short", [5], CONFIGS[:1], tmp_path)
