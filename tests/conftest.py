@@ -3,8 +3,10 @@ simulated time does not depend on the machine's load) run on both cores with pyt
 then the tests that run in wall-clock time (real PX4 SITL, the real-time agent, MAVSDK over
 UDP, the MQTT broker, camera streams, subprocesses with deadlines) run alone, one at a time,
 so a busy neighbour cannot make them late. The README's test command runs both:
-`python -m pytest -n 2 --dist loadfile -m "not serial" && python -m pytest -m serial`.
-A bare `python -m pytest` still runs everything, serially."""
+`python -m pytest -n 2 --dist loadgroup -m "not serial" && python -m pytest -m serial`.
+In the parallel part tests are shared out one by one, except that a file with a module-scoped
+fixture (a campaign, a lockstep flight several tests read) stays on one worker, so the
+fixture is built once. A bare `python -m pytest` still runs everything, serially."""
 
 from __future__ import annotations
 
@@ -26,12 +28,14 @@ SERIAL = {
     "flight/test_cli_vehicle.py",
     "runtime/test_groundlink.py",
     "runtime/test_groundlink_tls.py",
-    "runtime/test_sdnotify.py",
-    "foundation/test_cli.py",
-    "foundation/test_systemd_unit.py",
-    "evaluation/test_record.py",
     "perception/test_color_and_camera.py",
 }
+
+
+def _shares_a_module_fixture(item: pytest.Item) -> bool:
+    info = getattr(item, "_fixtureinfo", None)
+    defs = info.name2fixturedefs.values() if info is not None else ()
+    return any(fd.scope in ("module", "package", "class") for fds in defs for fd in fds)
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
@@ -39,6 +43,8 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         rel = Path(str(item.path)).resolve().relative_to(HERE).as_posix()
         if rel in SERIAL or item.get_closest_marker("px4") is not None:
             item.add_marker(pytest.mark.serial)
+        elif _shares_a_module_fixture(item):
+            item.add_marker(pytest.mark.xdist_group(name=rel))
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:
