@@ -23,7 +23,7 @@ from ..rules import ModeRules
 from ..signals import OPTIMISTIC, MapView, held_labels, signals_along
 from .grid_planner import GridPlanner
 from .problem import Planner, Problem, StartInLethal, crop
-from .screening import Screener, ScreeningResult
+from .screening import Screener, ScreeningFailed, ScreeningResult
 from .trajectory import Trajectory, parameterise, stops_at_signs
 
 
@@ -204,11 +204,23 @@ def plan_route(
     def pessimistic(tr: Trajectory, sig: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         return held_labels(tr, view, sig)
 
-    screener = Screener(
-        mode.specs if screen else (), signals, make, settings.dt_s, history=history,
-        pessimistic=pessimistic, commit_m=commit_distance_m(settings),
-    )  # fmt: skip
-    result = screener.screen(problem, planner)
+    def screener(past: Mapping[str, np.ndarray] | None) -> Screener:
+        return Screener(
+            mode.specs if screen else (), signals, make, settings.dt_s, history=past,
+            pessimistic=pessimistic, commit_m=commit_distance_m(settings),
+        )  # fmt: skip
+
+    try:
+        result = screener(history).screen(problem, planner)
+    except ScreeningFailed as e:
+        # An obligation flown before the route that no route can meet any more (a hold on
+        # the sidewalk outlasted its exit rule: every route then fails from its first sample,
+        # and the agent hovered there until it landed on it; fault matrix, camera dropout 2 s
+        # after the switch). What is over cannot be changed: screen from now on.
+        if not e.inherited:
+            raise
+        result = screener(None).screen(problem, planner)
+        result.best.note = f"{result.best.note}; screened from now (an obligation flown is lost)"
     best = np.concatenate([np.array(head, float).reshape(-1, 2), result.best.path])
     path, stops = with_stops(best)
     return Route(result.best.trajectory, path, stops, result, bool(head))

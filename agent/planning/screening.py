@@ -28,6 +28,12 @@ from .trajectory import Trajectory
 class ScreeningFailed(PlanningError):
     kind = "screening_failed"
 
+    def __init__(self, message: str, inherited: bool = False) -> None:
+        super().__init__(message)
+        # every candidate failed only from the route's first sample: an obligation flown
+        # before the route (`judge`'s history) that no route can meet any more
+        self.inherited = inherited
+
 
 @dataclass(frozen=True)
 class SpecResult:
@@ -208,9 +214,14 @@ class Screener:
         ok = [c for c in out.candidates if c.satisfied]
         if not ok:
             worst = min(cand.results, key=lambda r: r.robustness)
+            failing = [r for c in out.candidates for r in c.results if r.robustness < 0]
+            inherited = self.history is not None and all(
+                r.violations and all(v.t_start <= 1e-9 for v in r.violations) for r in failing
+            )
             raise ScreeningFailed(
                 f"no candidate satisfies {worst.rule_id} "
-                f"(robustness {worst.robustness:.3f}) after {out.rounds} rounds"
+                f"(robustness {worst.robustness:.3f}) after {out.rounds} rounds",
+                inherited=inherited,
             )
         out.best = min(ok, key=lambda c: (c.classification != "preferred", c.cost))
         return out

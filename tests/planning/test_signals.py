@@ -110,3 +110,34 @@ def test_a_route_stops_at_a_mapped_sign_just_beyond_the_rules_range(stop_view):
     stopped = np.hypot(*r.trajectory.vel_ne_m_s.T) < 1e-6
     assert d[stopped].min() <= 0.6  # the stop is at the sign
     assert route(replace(settings, stop_approach_m=3.0)).stops == ()
+
+
+def test_an_obligation_no_route_can_meet_any_more_does_not_ground_the_vehicle() -> None:
+    """The vehicle has hovered 6 s on the sidewalk (a hold for a lost camera outlasted the
+    5 s exit rule): every route now fails R3 from its first sample, and the agent hovered on
+    the sidewalk until it landed there (fault matrix, camera dropout 2 s after the switch).
+    What is over cannot be changed: the route is screened from now on, and leaves the band.
+    An obligation still open (2 s flown, 3 s left) is judged with the history."""
+    from agent.planning.route import RouteSettings, plan_route
+
+    view = TruthView(Scene(load_scenario("config/scenarios/sidewalk.yaml")))
+    cost = np.ones((160, 80))  # 0.25 m cells over the scenario's world, all free
+    settings = RouteSettings(speed_m_s=1.1, down_m=-5.0)
+
+    def past(seconds: float) -> dict[str, np.ndarray]:
+        n = int(round(seconds / 0.1))
+        return {
+            "speed_kph": np.zeros(n), "dist_o_m": np.full(n, 50.0), "sidewalk": np.ones(n),
+            "grass": np.zeros(n), "stop_obs": np.zeros(n), "at_stop": np.zeros(n),
+        }  # fmt: skip
+
+    start, goal = (15.0, 0.0), (30.0, 0.0)  # on the band's middle line, 2 m from its edge
+    r = plan_route(cost, 0.25, (-5.0, -10.0), view, RULES, start, goal, settings, history=past(6))
+    assert "screened from now" in r.screening.best.note
+    sig = signals_along(r.trajectory, view)
+    assert rho("R3", sig) > 0  # the route itself leaves the band in time
+    # 2 s flown, 3 s left: the history is judged and the route meets it as it is
+    open_ = plan_route(
+        cost, 0.25, (-5.0, -10.0), view, RULES, start, goal, settings, history=past(2)
+    )
+    assert "screened from now" not in open_.screening.best.note
