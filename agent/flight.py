@@ -52,7 +52,8 @@ from .world_model import WorldModel, plan_margin_m
 log = get_logger("flight")
 ROUTE_SPEED_OF_CAP = 0.85  # routes are timed at this fraction of the shield's speed cap
 # the longest the new mode's rules wait after a switch for the vehicle to meet them (out of
-# the new buffer, under the new limit); the paper campaign's hand-overs take 0-2.5 s
+# the new buffer, under the new limit); in the 200-seed paper campaign the median hand-over
+# took 0.71 s and 25 of 200 reached this deadline (docs/eval/paper-raycast-200-seeds.md)
 HANDOVER_MAX_S = 5.0
 
 
