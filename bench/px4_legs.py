@@ -96,8 +96,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=Path("tests/data/px4_legs.npz"))
     ap.add_argument("--launcher", type=Path, default=None)
+    ap.add_argument(
+        "--ekf2-defaults",
+        action="store_true",
+        help="PX4 with EKF2's default IMU noise, as the committed fixture was recorded "
+        "(default: EKF2 set for SIH's IMU, sitl.px4_sih.SIH_EKF2_PARAMS)",
+    )
     args = ap.parse_args()
-    with px4_with_truth(args.launcher) as (instance, truth):
+    with px4_with_truth(args.launcher, ekf2_for_sih=not args.ekf2_defaults) as (instance, truth):
         flight = asyncio.run(_fly(instance, truth))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     flight.save(args.out, f"PX4 SITL SIH via MAVSDK, sitl.legs schedule, {time.strftime('%F')}")

@@ -61,6 +61,18 @@ def free_instance(first: int = 0) -> int:
     raise RuntimeError("no free PX4 SITL instance (UDP 14540-14549 / 19410-19419 all taken)")
 
 
+# EKF2's IMU noise set to what SIH's simulated IMU has in flight. PX4's defaults
+# (EKF2_ACC_NOISE 0.35 m/s^2, EKF2_GYR_NOISE 0.015 rad/s) are for a real IMU; SIH adds
+# 0.2 / 1.3 / 1.5 m/s^2 and 0.08 / 0.07 / 0.04 rad/s of white noise per axis once armed
+# (measured from the ULog's sensor_accel / sensor_gyro, 2026-12-20). With the defaults EKF2
+# trusts its IMU prediction over the GNSS velocity (which is within 0.06 m/s of SIH's truth):
+# its velocity sat 0.36-0.45 m/s RMS off the truth in an offboard hover, with innovations
+# of 0.5 m/s persisting for seconds, and since PX4 holds its estimate still, the truth
+# wandered at 1.2-1.6 km/h RMS. With these (ACC at PX4's maximum), 0.14-0.18 m/s and
+# 0.42-0.58 km/h (bench/px4_hover.py, docs/BENCHMARKS.md "PX4's estimator on SIH").
+SIH_EKF2_PARAMS = {"EKF2_ACC_NOISE": "1.0", "EKF2_GYR_NOISE": "0.08"}
+
+
 def battery_params(low_battery: bool) -> dict[str, str]:
     """PX4 parameters for the run: PX4's own low-battery failsafe only warns (the agent's
     switch is what is tested); SIH's battery starts full and drains over SIM_BAT_DRAIN
@@ -68,7 +80,7 @@ def battery_params(low_battery: bool) -> dict[str, str]:
     `PX4_HELD_PERCENT` (91 %, just above the agent's 90 %) until a `BatteryDrop` lowers the
     floor midway; then it drains on at 0.29 %/s (measured: 91 % -> 90 % 1-2 s after the
     drop, then 1 % every 2.6-3.4 s)."""
-    p = {"COM_LOW_BAT_ACT": "0"}
+    p = {"COM_LOW_BAT_ACT": "0", **SIH_EKF2_PARAMS}
     if low_battery:
         p.update(SIM_BAT_DRAIN="340", SIM_BAT_MIN_PCT=f"{PX4_HELD_PERCENT:g}")
     else:
@@ -294,15 +306,15 @@ class TruthTap:
 
 @contextlib.contextmanager
 def px4_with_truth(
-    launcher: Path | None = None, first_instance: int = 4
+    launcher: Path | None = None, first_instance: int = 4, ekf2_for_sih: bool = True
 ) -> Iterator[tuple[int, TruthTap]]:
-    """PX4 SITL SIH (PX4's own low-battery failsafe off) on a free instance with its
-    ground-truth tap listening, both stopped on exit: (instance, tap). For the recorders in
-    bench/ (px4_telemetry, px4_legs)."""
+    """PX4 SITL SIH (PX4's own low-battery failsafe off; EKF2 set for SIH's IMU unless
+    `ekf2_for_sih` is False, PX4's defaults) on a free instance with its ground-truth tap
+    listening, both stopped on exit: (instance, tap). For the recorders in bench/."""
     instance = free_instance(first_instance)
+    params = {"COM_LOW_BAT_ACT": "0", **(SIH_EKF2_PARAMS if ekf2_for_sih else {})}
     with tempfile.TemporaryDirectory() as work:
-        px4 = Px4Process(launcher or default_launcher(), instance, Path(work) / "px4",
-                         {"COM_LOW_BAT_ACT": "0"})  # fmt: skip
+        px4 = Px4Process(launcher or default_launcher(), instance, Path(work) / "px4", params)
         truth = TruthTap(19410 + instance)
         try:
             px4.wait_ready()
@@ -352,7 +364,8 @@ def fly_px4(
             )
         }
     )
-    px4 = Px4Process(launcher, i, out / "px4", battery_params(low_battery))
+    params = battery_params(low_battery)
+    px4 = Px4Process(launcher, i, out / "px4", params)
     tap = TruthTap(19410 + i)
     drop = (
         BatteryDrop(18570 + i, tuple(sc.start_ne_m), tuple(sc.goal_ne_m)) if low_battery else None
@@ -379,6 +392,7 @@ def fly_px4(
                 "speed_error_fraction": cfg.vehicle.speed_error_fraction,
                 "position_error_m": cfg.vehicle.position_error_m,
                 "truth": "SIH HIL_STATE_QUATERNION",
+                "params": params,
             },
             "start_ne_m": sc.start_ne_m,
             "truth": {

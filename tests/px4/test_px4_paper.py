@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 
 from agent.cli import app
 from agent.evaluation import load_record
-from sitl.px4_sih import _udp_free, default_launcher
+from sitl.px4_sih import SIH_EKF2_PARAMS, _udp_free, default_launcher
 
 LAUNCHER = default_launcher()
 pytestmark = [
@@ -48,9 +48,20 @@ def test_paper_scenario_on_real_px4_judged_on_its_truth(tmp_path: Path, battery:
         assert switches[0]["latency_s"] < 1.0
     else:
         assert switches == []
-    # held on truth in every PX4 flight so far (8, margins 0.54-1.10 km/h): the speed rule
-    # of the normal mode. Measured but not asserted, since they vary from flight to flight
-    # on real PX4 (docs/BENCHMARKS.md, issue 14): R2 (broken in 2 of the 4 flights with the
-    # final margins, by 0.07 m and 1.29 m), low-battery R1, R3 and R4.1
+    # PX4 flew with EKF2 set for SIH's IMU (sitl.px4_sih.SIH_EKF2_PARAMS): its estimate,
+    # and so the truth PX4 flies, is 3-4x closer (bench/px4_hover.py)
+    console = (out / "px4" / "px4-console.log").read_text()
+    for name, value in SIH_EKF2_PARAMS.items():
+        assert f"{name}: curr:" in console and f"-> new: {float(value):.4f}" in console, name
+    assert rec.meta["px4"]["params"]["EKF2_ACC_NOISE"] == SIH_EKF2_PARAMS["EKF2_ACC_NOISE"]
+    # held on truth: the speed and buffer rules in every mode flown, and the sidewalk rule.
+    # With EKF2's defaults R2 broke in 2 of 4 flights (by 0.07 and 1.29 m) and low-battery R1
+    # in 1; with it set for SIH, 0 of the flights in docs/BENCHMARKS.md "Real PX4".
+    # The stop-sign rules are measured, not asserted: R4.2 asks for a true speed under
+    # 0.2 km/h for 3 s, and PX4 holding its estimate still lets SIH's truth move at 0.3-0.65
+    # km/h RMS (bench/px4_hover.py, docs/BENCHMARKS.md; issue 14)
     rules = summ["rules"]
-    assert rules["R1"]["normal"]["violations"] == 0, rules["R1"]
+    modes = ["normal", "low_battery"] if battery == "low" else ["normal"]
+    for rule in ("R1", "R2", "R3"):
+        for mode in modes:
+            assert rules[rule][mode]["violations"] == 0, (rule, mode, rules[rule][mode])
