@@ -13,6 +13,10 @@ What PX4 showed (docs/BENCHMARKS.md "Simulated vehicle against PX4"):
   height offset of ~0.5 m.
 - Take-off: ~3.3 s of spool-up after the command, then ~0.85 m/s of climb.
 
+With EKF2's IMU noise set for SIH (`sitl.px4_sih.SIH_EKF2_PARAMS`, how the agent flies
+PX4) the loop and take-off are the same, the estimate's errors smaller and faster (0.115 m/s,
+1.5 s; 0.19 m, 2.0 s) and the land detector slower: `FIT_EKF2_FOR_SIH`.
+
 `fitted()` applies these to `SimParams`; `loop_fit` re-derives the loop from recordings;
 `error_stats` measures the estimate's errors on a flight (PX4's or ours).
 """
@@ -51,24 +55,45 @@ FIT = {
 }
 
 
-def fitted(p: SimParams | None = None) -> SimParams:
+# PX4 with EKF2's IMU noise set for SIH (sitl.px4_sih.SIH_EKF2_PARAMS, how `--px4` flies it;
+# tests/data/px4_ekf2sih_legs_{1,2}.npz, 2026-12-20): the same loop and take-off, a smaller
+# and faster estimate error (velocity 0.114-0.115 m/s per horizontal axis, e-fold 1.5 s;
+# vertical 0.122 m/s; position 0.15-0.24 m, e-fold 2.0-2.1 s; vertical 0.25-0.26 m) and a
+# slower land detector (4.6 s from touch-down to ON_GROUND, both flights)
+FIT_EKF2_FOR_SIH = {
+    **FIT,
+    "bias_xy_m_s": 0.115,
+    "bias_z_m_s": 0.122,
+    "bias_tau_s": 1.5,
+    "position_error_m": 0.19,
+    "position_error_z_m": 0.25,
+    "position_error_tau_s": 2.05,
+    "land_detect_s": 4.6,
+}
+FITS = {"sih": FIT_EKF2_FOR_SIH, "defaults": FIT}
+
+
+def fitted(p: SimParams | None = None, ekf2: str = "sih") -> SimParams:
     """`p` (default SimParams()) with the vehicle fitted to PX4 SIH: PX4's velocity loop on a
-    biased estimate, the estimate's position error, PX4's take-off."""
+    biased estimate, the estimate's position error, PX4's take-off. `ekf2`: "sih", PX4 with
+    EKF2 set for SIH's IMU (as `safenav sim --px4` flies it), or "defaults", EKF2's
+    defaults (tests/data/px4_legs_*.npz)."""
     p = p or SimParams()
-    dyn = replace(p.dynamics, model="px4", bias_xy_m_s=FIT["bias_xy_m_s"],
-                  bias_z_m_s=FIT["bias_z_m_s"], bias_tau_s=FIT["bias_tau_s"],
-                  bias_z_tau_s=FIT["bias_z_tau_s"],
-                  climb_drift_m_s=FIT["climb_drift_m_s"])  # fmt: skip
+    f = FITS[ekf2]
+    dyn = replace(p.dynamics, model="px4", bias_xy_m_s=f["bias_xy_m_s"],
+                  bias_z_m_s=f["bias_z_m_s"], bias_tau_s=f["bias_tau_s"],
+                  bias_z_tau_s=f["bias_z_tau_s"],
+                  climb_drift_m_s=f["climb_drift_m_s"])  # fmt: skip
     return replace(
         p,
         dynamics=dyn,
-        position_error_m=FIT["position_error_m"],
-        position_error_z_m=FIT["position_error_z_m"],
-        position_error_tau_s=FIT["position_error_tau_s"],
-        takeoff_delay_s=FIT["takeoff_delay_s"],
-        takeoff_climb_m_s=FIT["takeoff_climb_m_s"],
-        land_descent_m_s=FIT["land_descent_m_s"],
-        land_detect_s=FIT["land_detect_s"],
+        position_error_m=f["position_error_m"],
+        position_error_z_m=f["position_error_z_m"],
+        position_error_tau_s=f["position_error_tau_s"],
+        takeoff_delay_s=f["takeoff_delay_s"],
+        takeoff_climb_m_s=f["takeoff_climb_m_s"],
+        land_descent_m_s=f["land_descent_m_s"],
+        land_detect_s=f["land_detect_s"],
         position_noise_m=0.0,  # EKF2's output is smooth: its error is the slow one above
     )
 
@@ -172,7 +197,9 @@ def leg_misfit(legs: list[dict[str, float]], px4: list[list[dict[str, float]]]) 
             "rise_error_max": float(max(rise))}  # fmt: skip
 
 
-def report(flights: list[LegFlight], with_fit: bool = False) -> dict[str, object]:
+def report(
+    flights: list[LegFlight], with_fit: bool = False, ekf2: str = "defaults"
+) -> dict[str, object]:
     """Everything docs/BENCHMARKS.md quotes: the loop on PX4's reported velocity, the legs
     against PX4's mean (and PX4's own spread, each flight against the others), the
     estimator's errors and take-off/landing, for the fitted and the old vehicle."""
@@ -194,7 +221,7 @@ def report(flights: list[LegFlight], with_fit: bool = False) -> dict[str, object
         ],  # fmt: skip
         "px4": [{**error_stats(f), **flight_metrics(f)} for f in flights],
     }
-    for name, p in (("fitted", fitted()), ("lag", SimParams())):
+    for name, p in (("fitted", fitted(ekf2=ekf2)), ("lag", SimParams())):
         sims = [fly_sim(replace(p, seed=k)) for k in range(6)]
         out[name] = {
             "loop_rms_m_s": loop_error_m_s(flights, p.dynamics),
@@ -207,14 +234,18 @@ def report(flights: list[LegFlight], with_fit: bool = False) -> dict[str, object
 
 
 def main() -> None:
-    """`python -m sitl.vehicle_fit [--fit] [RECORDING...]`: the comparison as JSON."""
+    """`python -m sitl.vehicle_fit [--fit] [--ekf2-for-sih] [RECORDING...]`: the comparison
+    as JSON, against the EKF2-defaults recordings or (--ekf2-for-sih) the SIH-set ones."""
     import json
     import sys
     from pathlib import Path
 
-    args = [a for a in sys.argv[1:] if a != "--fit"]
-    paths = args or sorted(str(p) for p in Path("tests/data").glob("px4_legs_*.npz"))
-    rep = report([LegFlight.load(p) for p in paths], with_fit="--fit" in sys.argv)
+    sih = "--ekf2-for-sih" in sys.argv
+    args = [a for a in sys.argv[1:] if a not in ("--fit", "--ekf2-for-sih")]
+    pattern = "px4_ekf2sih_legs_*.npz" if sih else "px4_legs_*.npz"
+    paths = args or sorted(str(p) for p in Path("tests/data").glob(pattern))
+    rep = report([LegFlight.load(p) for p in paths], with_fit="--fit" in sys.argv,
+                 ekf2="sih" if sih else "defaults")  # fmt: skip
     print(json.dumps(rep, indent=1))
 
 

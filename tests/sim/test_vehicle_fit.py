@@ -26,12 +26,14 @@ from sitl.px4 import SimParams
 from sitl.vehicle_fit import error_stats, fitted, leg_misfit, loop_error_m_s
 
 DATA = Path(__file__).resolve().parents[1] / "data"
-FLIGHTS = [LegFlight.load(p) for p in sorted(DATA.glob("px4_legs_*.npz"))]
+FLIGHTS = [LegFlight.load(p) for p in sorted(DATA.glob("px4_legs_*.npz"))]  # EKF2 defaults
+# PX4 with EKF2 set for SIH's IMU, as `safenav sim --px4` flies it
+SIH_FLIGHTS = [LegFlight.load(p) for p in sorted(DATA.glob("px4_ekf2sih_legs_*.npz"))]
 
 
 @cache
-def _fitted_flight(seed: int) -> LegFlight:
-    return fly_sim(replace(fitted(), seed=seed))
+def _fitted_flight(seed: int, ekf2: str = "defaults") -> LegFlight:
+    return fly_sim(replace(fitted(ekf2=ekf2), seed=seed))
 
 
 @cache
@@ -73,7 +75,7 @@ def test_the_recordings_are_px4_flights_of_the_schedule() -> None:
 
 
 def test_px4s_velocity_loop_explains_what_px4s_controller_flew() -> None:
-    ours = loop_error_m_s(FLIGHTS, fitted().dynamics)
+    ours = loop_error_m_s(FLIGHTS, fitted(ekf2="defaults").dynamics)
     old = loop_error_m_s(FLIGHTS, DynamicsParams())
     assert ours < 0.13, ours
     assert old > 1.6 * ours, (old, ours)
@@ -83,7 +85,7 @@ def test_each_leg_flies_like_px4_on_its_controlled_velocity() -> None:
     # PX4 repeats itself to 0.63 m and 48 % (docs/BENCHMARKS.md): the issue's 0.3 m / 30 %
     # is tighter than PX4's own flight-to-flight spread, so the bound is that spread
     spread_m, spread_rise = _px4_spread()
-    pos_m, rise = _loop_misfit(fitted())
+    pos_m, rise = _loop_misfit(fitted(ekf2="defaults"))
     assert pos_m <= spread_m and rise <= spread_rise, (pos_m, rise, spread_m, spread_rise)
     assert rise <= 0.3, rise  # the issue's 30 %; measured 26 %
     assert pos_m <= 0.5, pos_m  # the issue's 0.3 m is missed: measured 0.41 m (mean 0.18)
@@ -105,6 +107,26 @@ def test_the_estimators_errors_are_px4s_in_size_and_correlation(key: str) -> Non
     assert ours == pytest.approx(px4, rel=0.3), (ours, px4)
     old = _errors([_old_flight(s) for s in range(2)])[key]
     assert old != pytest.approx(px4, rel=0.3), (old, px4)
+
+
+@pytest.mark.parametrize("key", ["vel_error_xy_m_s", "vel_error_tau_s", "pos_error_xy_m",
+                                 "pos_error_tau_s", "vel_error_z_m_s"])  # fmt: skip
+def test_with_ekf2_set_for_sih_the_estimators_errors_are_px4s(key: str) -> None:
+    px4 = _errors(SIH_FLIGHTS)[key]
+    ours = _errors([_fitted_flight(s, "sih") for s in range(6)])[key]
+    assert ours == pytest.approx(px4, rel=0.3), (ours, px4)
+    if key != "vel_error_z_m_s":  # the horizontal errors are what the EKF2 setting changed
+        default = _errors([_fitted_flight(s) for s in range(6)])[key]
+        assert default != pytest.approx(px4, rel=0.3), (default, px4)
+
+
+def test_with_ekf2_set_for_sih_the_land_detector_is_as_slow_as_on_px4() -> None:
+    want = float(np.mean([flight_metrics(f)["land_detect_s"] for f in SIH_FLIGHTS]))
+    got = float(np.mean([flight_metrics(_fitted_flight(s, "sih"))["land_detect_s"]
+                         for s in range(3)]))  # fmt: skip
+    assert got == pytest.approx(want, rel=0.3), (got, want)
+    default = flight_metrics(_fitted_flight(0))["land_detect_s"]
+    assert default != pytest.approx(want, rel=0.3), (default, want)
 
 
 def test_takeoff_and_landing_are_as_slow_as_on_px4() -> None:
