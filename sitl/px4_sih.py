@@ -144,13 +144,16 @@ class BatteryDrop:
         self.t_s, self.at_ne_m = s.t_s, (s.ned_m[0], s.ned_m[1])
 
 
-# Measured on this PX4 SITL build flying the paper scenario (2026-12-16, two flights,
+# Measured on this PX4 SITL build flying the paper scenario (2026-12-16, two flights, EKF2 defaults,
 # docs/BENCHMARKS.md "Real PX4"): true ground speed over PX4's estimate at cruise p99 1.28 and
 # 1.30; true position from the agent's estimate in the air p90 1.04-1.09 m, max 1.47 and
 # 1.53 m (a CI flight with the p90 as its margin came 0.13 m inside R2's 1 m: the margin is
 # the maximum). The PX4 runs fly with these as the vehicle's error margins
 # (`vehicle.speed_error_fraction`, `vehicle.position_error_m`): the shield's cap and the
-# planner's buffer grow by them.
+# planner's buffer grow by them. With EKF2 set for SIH (SIH_EKF2_PARAMS; 6 paper flights,
+# 2026-12-20) the position error's max was 0.37-0.66 m and the speed ratio's p99 1.15-1.35
+# (R1 held in all six): the position margin is conservative now, the speed margin not;
+# both are kept.
 PX4_SPEED_ERROR_FRACTION = 0.30
 PX4_POSITION_ERROR_M = 1.5
 
