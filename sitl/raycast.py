@@ -220,20 +220,22 @@ class RaycastRenderer:
         c = o[0] ** 2 + o[1] ** 2 + oz**2 - r * r
         disc = b * b - 4 * a * c
         t = (-b - np.sqrt(np.maximum(disc, 0))) / (2 * a)
-        p = cam.centre_ned_m + t[..., None] * d
-        win = (disc >= 0) & (t > 0) & (p[..., 2] <= 0) & (t < depth[v0:v1, u0:u1])
+        down = cam.centre_ned_m[2] + t * d[..., 2]
+        win = (disc >= 0) & (t > 0) & (down <= 0) & (t < depth[v0:v1, u0:u1])
         if not win.any():
             return
-        normal = np.stack([(p[..., 0] - n) / r**2, (p[..., 1] - e) / r**2, p[..., 2] / hgt**2], -1)
+        # the hit points and their shading only where the dome wins (most of the box is not)
+        q = cam.centre_ned_m + t[win][:, None] * d[win]
+        normal = np.stack([(q[:, 0] - n) / r**2, (q[:, 1] - e) / r**2, q[:, 2] / hgt**2], -1)
         normal /= np.linalg.norm(normal, axis=-1, keepdims=True)
         lit = self._light(normal)
         base, amp = ALBEDO_BGR["tree"]
         # leaf texture fixed to the dome (so it moves with the scene, not the image)
-        leaf = np.sin(p[..., 0] * 23.0 + 1.3 * n) * np.sin(p[..., 1] * 19.0 + 0.7 * e)
-        leaf = leaf + 0.5 * np.sin((p[..., 0] + p[..., 1]) * 41.0 - p[..., 2] * 17.0)
-        shade = (lit * (1.0 + amp * leaf))[..., None] * np.asarray(base, np.float32)
+        leaf = np.sin(q[:, 0] * 23.0 + 1.3 * n) * np.sin(q[:, 1] * 19.0 + 0.7 * e)
+        leaf = leaf + 0.5 * np.sin((q[:, 0] + q[:, 1]) * 41.0 - q[:, 2] * 17.0)
+        shade = (lit * (1.0 + amp * leaf))[:, None] * np.asarray(base, np.float32)
         sub_c, sub_l, sub_d = colour[v0:v1, u0:u1], labels[v0:v1, u0:u1], depth[v0:v1, u0:u1]
-        sub_c[win] = shade[win]
+        sub_c[win] = shade
         sub_l[win] = LABELS.index("tree")
         sub_d[win] = t[win]
 
