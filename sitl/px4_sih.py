@@ -66,10 +66,10 @@ def free_instance(first: int = 0) -> int:
 # 0.2 / 1.3 / 1.5 m/s^2 and 0.08 / 0.07 / 0.04 rad/s of white noise per axis once armed
 # (measured from the ULog's sensor_accel / sensor_gyro, 2026-12-20). With the defaults EKF2
 # trusts its IMU prediction over the GNSS velocity (which is within 0.06 m/s of SIH's truth):
-# its velocity sat 0.36-0.45 m/s RMS off the truth in an offboard hover, with innovations
+# its velocity sat 0.35-0.48 m/s RMS off the truth in an offboard hover, with innovations
 # of 0.5 m/s persisting for seconds, and since PX4 holds its estimate still, the truth
-# wandered at 1.2-1.6 km/h RMS. With these (ACC at PX4's maximum), 0.14-0.18 m/s and
-# 0.42-0.58 km/h (bench/px4_hover.py, docs/BENCHMARKS.md "PX4's estimator on SIH").
+# wandered at 1.1-1.5 km/h RMS. With these (ACC at PX4's maximum), 0.10-0.18 m/s and
+# 0.30-0.65 km/h (bench/px4_hover.py; docs/BENCHMARKS.md, "Real PX4 SITL beside lockstep").
 SIH_EKF2_PARAMS = {"EKF2_ACC_NOISE": "1.0", "EKF2_GYR_NOISE": "0.08"}
 
 

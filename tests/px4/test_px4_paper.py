@@ -5,6 +5,7 @@ One flight at a time (PX4 needs about a core); about a minute each in real time.
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -51,8 +52,8 @@ def test_paper_scenario_on_real_px4_judged_on_its_truth(tmp_path: Path, battery:
     # PX4 flew with EKF2 set for SIH's IMU (sitl.px4_sih.SIH_EKF2_PARAMS): its estimate,
     # and so the truth PX4 flies, is 3-4x closer (bench/px4_hover.py)
     console = (out / "px4" / "px4-console.log").read_text()
-    for name, value in SIH_EKF2_PARAMS.items():
-        assert f"{name}: curr:" in console and f"-> new: {float(value):.4f}" in console, name
+    for name, value in SIH_EKF2_PARAMS.items():  # PX4 prints "  NAME: curr: X -> new: Y"
+        assert re.search(rf"{name}: curr: \S+ -> new: {float(value):.4f}", console), name
     assert rec.meta["px4"]["params"]["EKF2_ACC_NOISE"] == SIH_EKF2_PARAMS["EKF2_ACC_NOISE"]
     # held on truth: the speed and buffer rules in every mode flown, and the sidewalk rule.
     # With EKF2's defaults R2 broke in 2 of 4 flights (by 0.07 and 1.29 m) and low-battery R1
