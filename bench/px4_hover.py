@@ -18,31 +18,27 @@ import json
 import platform
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from agent.link import VelocitySetpoint
-from agent.vehicle import MavsdkVehicle
-from sitl.px4_sih import SIH_EKF2_PARAMS, TruthTap, px4_with_truth
+from sitl.px4_sih import SIH_EKF2_PARAMS, TruthTap, px4_with_truth, recording
 
 SETPOINT_HZ = 20.0
 STOPPED_KPH = 0.2
 
 
 async def _fly(instance: int, truth: TruthTap) -> dict[str, object]:
-    vehicle = MavsdkVehicle(f"udpin://0.0.0.0:{14540 + instance}", connect_timeout_s=30)
-    await vehicle.connect()
-    loop = asyncio.get_running_loop()
-    offset = time.monotonic() - loop.time()
-    states: list[tuple[float, ...]] = []
-    truths: list[tuple[float, ...]] = []
-    truth.on_sample = lambda s: truths.append((s.t_s - offset, *s.ned_m, *s.vel_ned_m_s))
+    async with recording(instance, truth) as rec:
+        windows = await _hovers(rec.vehicle)
+        return _metrics(np.array(rec.states), np.array(rec.truths), windows)
 
-    async def tap() -> None:
-        async for s in vehicle.states():
-            states.append(
-                (s.t_s, s.north_m, s.east_m, s.down_m, s.north_m_s, s.east_m_s, s.down_m_s)
-            )
+
+async def _hovers(vehicle: Any) -> dict[str, tuple[float, float]]:
+    """Take off, hover 30 s, fly a 1 m/s leg, brake 2 s, hover 12 s, land: the two hovers'
+    (start, end) on the loop clock."""
+    loop = asyncio.get_running_loop()
 
     async def hold(seconds: float, sp: VelocitySetpoint) -> tuple[float, float]:
         t0 = loop.time()
@@ -51,26 +47,20 @@ async def _fly(instance: int, truth: TruthTap) -> dict[str, object]:
             await asyncio.sleep(1.0 / SETPOINT_HZ)
         return t0, loop.time()
 
-    task = asyncio.create_task(tap())
-    try:
-        await vehicle.wait_healthy(60)
-        await asyncio.sleep(1.0)
-        await vehicle.arm()
-        await asyncio.sleep(1.0)
-        await vehicle.takeoff(5.0)
-        await asyncio.sleep(11.0)
-        await vehicle.start_offboard(VelocitySetpoint.zero())
-        windows = {"hover": await hold(30.0, VelocitySetpoint.zero())}
-        await hold(8.0, VelocitySetpoint(1.0, 0.0, 0.0, 0.0))
-        await hold(2.0, VelocitySetpoint.zero())  # braking, not judged
-        windows["hover_after_leg"] = await hold(12.0, VelocitySetpoint.zero())
-        await vehicle.land()
-        await asyncio.sleep(2.0)
-    finally:
-        task.cancel()
-        truth.on_sample = None
-        await vehicle.close()
-    return _metrics(np.array(states), np.array(truths), windows)
+    await vehicle.wait_healthy(60)
+    await asyncio.sleep(1.0)
+    await vehicle.arm()
+    await asyncio.sleep(1.0)
+    await vehicle.takeoff(5.0)
+    await asyncio.sleep(11.0)
+    await vehicle.start_offboard(VelocitySetpoint.zero())
+    windows = {"hover": await hold(30.0, VelocitySetpoint.zero())}
+    await hold(8.0, VelocitySetpoint(1.0, 0.0, 0.0, 0.0))
+    await hold(2.0, VelocitySetpoint.zero())  # braking, not judged
+    windows["hover_after_leg"] = await hold(12.0, VelocitySetpoint.zero())
+    await vehicle.land()
+    await asyncio.sleep(2.0)
+    return windows
 
 
 def _metrics(

@@ -19,37 +19,26 @@ from pathlib import Path
 import numpy as np
 
 from agent.link import VelocitySetpoint
-from agent.vehicle import MavsdkVehicle
 from sitl.legs import SETPOINT_HZ, TAKEOFF_ALT_M, LegFlight, leg_starts_s, setpoint_at
-from sitl.px4_sih import TruthSample, TruthTap, px4_with_truth
+from sitl.px4_sih import Recording, TruthTap, px4_with_truth, recording
 
 
 async def _fly(instance: int, truth: TruthTap) -> LegFlight:
-    vehicle = MavsdkVehicle(f"udpin://0.0.0.0:{14540 + instance}", connect_timeout_s=30)
-    await vehicle.connect()
+    async with recording(instance, truth) as rec:
+        return await _schedule(rec)
+
+
+async def _schedule(rec: Recording) -> LegFlight:
+    vehicle = rec.vehicle
     loop = asyncio.get_running_loop()
-    offset = time.monotonic() - loop.time()
-    states: list[tuple[float, ...]] = []
-    truths: list[tuple[float, ...]] = []
     status: dict[str, object] = {"armed": None, "landed": "UNKNOWN", "was_armed": False}
-
-    def on_truth(s: TruthSample) -> None:
-        truths.append((s.t_s - offset, *s.ned_m, *s.vel_ned_m_s))
-
-    truth.on_sample = on_truth
-
-    async def tap_states() -> None:
-        async for s in vehicle.states():
-            states.append(
-                (s.t_s, s.north_m, s.east_m, s.down_m, s.north_m_s, s.east_m_s, s.down_m_s)
-            )
 
     async def tap_status() -> None:
         async for st in vehicle.statuses():
             status["armed"], status["landed"] = st.armed, st.landed_state
             status["was_armed"] = bool(status["was_armed"]) or st.armed
 
-    tasks = [asyncio.create_task(tap_states()), asyncio.create_task(tap_status())]
+    task = asyncio.create_task(tap_status())
     try:
         await vehicle.wait_healthy(60)
         await asyncio.sleep(2.0)  # truth and states before arming: the ground level
@@ -78,17 +67,14 @@ async def _fly(instance: int, truth: TruthTap) -> LegFlight:
             if status["was_armed"] and status["armed"] is False:
                 disarmed = loop.time()
     finally:
-        for t in tasks:
-            t.cancel()
-        truth.on_sample = None
-        await vehicle.close()
+        task.cancel()
 
     def rel(a: list[tuple[float, ...]]) -> np.ndarray:
         x = np.array(a, float)
         x[:, 0] -= t_arm
         return x
 
-    return LegFlight(rel(truths), rel(states), t_takeoff - t_arm, t_off - t_arm,
+    return LegFlight(rel(rec.truths), rel(rec.states), t_takeoff - t_arm, t_off - t_arm,
                      t_land - t_arm, landed - t_arm, disarmed - t_arm)  # fmt: skip
 
 

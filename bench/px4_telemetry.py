@@ -15,6 +15,7 @@ import argparse
 import asyncio
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -23,8 +24,7 @@ from agent.control import Shield, ShieldLimits
 from agent.link import VelocitySetpoint
 from agent.pilot import Pilot, PilotConfig
 from agent.planning.trajectory import parameterise
-from agent.vehicle import MavsdkVehicle
-from sitl.px4_sih import TruthSample, TruthTap, px4_with_truth
+from sitl.px4_sih import TruthTap, px4_with_truth, recording
 
 # legs flown from the take-off point (north, east m), each ending in a full stop, at the
 # normal mode's route speed and twice its acceleration (the hardest the agent commands)
@@ -33,17 +33,14 @@ SPEED_M_S, ACCEL_M_S2 = 1.1, 1.0
 
 
 async def _record(instance: int, truth: TruthTap) -> tuple[np.ndarray, ...]:
-    vehicle = MavsdkVehicle(f"udpin://0.0.0.0:{14540 + instance}", connect_timeout_s=30)
-    await vehicle.connect()
-    states: list[tuple[float, ...]] = []
-    truths: list[tuple[float, ...]] = []
-    offset = time.monotonic() - asyncio.get_running_loop().time()
+    async with recording(instance, truth) as rec:
+        setpoints = await _legs(rec.vehicle)
+        return np.array(rec.states, float), np.array(rec.truths, float), setpoints
 
-    def on_truth(s: TruthSample) -> None:
-        t = s.t_s - offset  # onto the loop clock the state samples carry
-        truths.append((t, *s.ned_m, *s.vel_ned_m_s))
 
-    truth.on_sample = on_truth
+async def _legs(vehicle: Any) -> np.ndarray:
+    """Fly the legs through the agent's pilot; the setpoints sent, (t_s, north, east, down
+    m/s) on the loop clock."""
     setpoints: list[tuple[float, ...]] = []
     send = vehicle.set_velocity
 
@@ -52,38 +49,25 @@ async def _record(instance: int, truth: TruthTap) -> tuple[np.ndarray, ...]:
                           sp.down_m_s))  # fmt: skip
         await send(sp)
 
-    vehicle.set_velocity = logged  # type: ignore[method-assign]
-
-    async def tap() -> None:
-        async for s in vehicle.states():
-            states.append(
-                (s.t_s, s.north_m, s.east_m, s.down_m, s.north_m_s, s.east_m_s, s.down_m_s)
-            )
-
-    task = asyncio.create_task(tap())
-    try:
-        async with Pilot(vehicle, LoopClock(), Shield(ShieldLimits(5.0)),
-                         PilotConfig(health_timeout_s=60)) as p:  # fmt: skip
-            await p.start(3.0)
+    vehicle.set_velocity = logged
+    async with Pilot(vehicle, LoopClock(), Shield(ShieldLimits(5.0)),
+                     PilotConfig(health_timeout_s=60)) as p:  # fmt: skip
+        await p.start(3.0)
+        here = np.array(p.estimate().pos_ned_m[:2])
+        home = here.copy()
+        for leg in LEGS_NE_M:
+            target = home + np.array(leg)
+            traj = parameterise(np.array([here, target]), SPEED_M_S, ACCEL_M_S2, -3.0)
+            await p.fly(traj)
+            await p.hover(1.0)
             here = np.array(p.estimate().pos_ned_m[:2])
-            home = here.copy()
-            for leg in LEGS_NE_M:
-                target = home + np.array(leg)
-                traj = parameterise(np.array([here, target]), SPEED_M_S, ACCEL_M_S2, -3.0)
-                await p.fly(traj)
-                await p.hover(1.0)
-                here = np.array(p.estimate().pos_ned_m[:2])
-            await p.land()
-            t_end = asyncio.get_running_loop().time() + 60
-            while p.status is None or p.status.armed:
-                if asyncio.get_running_loop().time() > t_end:
-                    break
-                await asyncio.sleep(0.5)
-    finally:
-        task.cancel()
-        truth.on_sample = None
-        await vehicle.close()
-    return np.array(states, float), np.array(truths, float), np.array(setpoints, float)
+        await p.land()
+        t_end = asyncio.get_running_loop().time() + 60
+        while p.status is None or p.status.armed:
+            if asyncio.get_running_loop().time() > t_end:
+                break
+            await asyncio.sleep(0.5)
+    return np.array(setpoints, float)
 
 
 def main() -> None:

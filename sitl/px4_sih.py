@@ -26,7 +26,7 @@ import subprocess
 import tempfile
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import AsyncIterator, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -66,10 +66,10 @@ def free_instance(first: int = 0) -> int:
 # 0.2 / 1.3 / 1.5 m/s^2 and 0.08 / 0.07 / 0.04 rad/s of white noise per axis once armed
 # (measured from the ULog's sensor_accel / sensor_gyro, 2026-12-20). With the defaults EKF2
 # trusts its IMU prediction over the GNSS velocity (which is within 0.06 m/s of SIH's truth):
-# its velocity sat 0.35-0.48 m/s RMS off the truth in an offboard hover, with innovations
-# of 0.5 m/s persisting for seconds, and since PX4 holds its estimate still, the truth
-# wandered at 1.1-1.5 km/h RMS. With these (ACC at PX4's maximum), 0.10-0.18 m/s and
-# 0.30-0.65 km/h (bench/px4_hover.py; docs/BENCHMARKS.md, "Real PX4 SITL beside lockstep").
+# innovations of 0.5 m/s persisted for seconds in a hover, and since PX4 holds its estimate
+# still, the truth wandered. Over a legs flight (bench/px4_legs.py) PX4's velocity was
+# 0.24-0.27 m/s RMS off the truth per axis (6 flights); with these (ACC at PX4's maximum)
+# 0.114-0.115 (3 flights). docs/BENCHMARKS.md, "Real PX4 SITL beside lockstep".
 SIH_EKF2_PARAMS = {"EKF2_ACC_NOISE": "1.0", "EKF2_GYR_NOISE": "0.08"}
 
 
@@ -326,6 +326,47 @@ def px4_with_truth(
         finally:
             truth.close()
             px4.stop()
+
+
+@dataclass
+class Recording:
+    """What a recorder saw: PX4's reported states and SIH's truth, each row (t_s, north,
+    east, down m, north, east, down m/s), both on the event loop's clock."""
+
+    vehicle: Any  # agent.vehicle.MavsdkVehicle
+    states: list[tuple[float, ...]] = field(default_factory=list)
+    truths: list[tuple[float, ...]] = field(default_factory=list)
+
+
+@contextlib.asynccontextmanager
+async def recording(instance: int, truth: TruthTap) -> AsyncIterator[Recording]:
+    """MAVSDK connected to PX4 `instance` as the agent connects, recording every state PX4
+    reports and every truth sample until exit, when the taps stop and the link closes. For
+    the recorders in bench/ (px4_legs, px4_telemetry, px4_hover)."""
+    from agent.vehicle import MavsdkVehicle
+
+    vehicle = MavsdkVehicle(f"udpin://0.0.0.0:{14540 + instance}", connect_timeout_s=30)
+    await vehicle.connect()
+    rec = Recording(vehicle)
+    offset = time.monotonic() - asyncio.get_running_loop().time()
+
+    def on_truth(s: TruthSample) -> None:
+        rec.truths.append((s.t_s - offset, *s.ned_m, *s.vel_ned_m_s))
+
+    async def tap() -> None:
+        async for s in vehicle.states():
+            rec.states.append(
+                (s.t_s, s.north_m, s.east_m, s.down_m, s.north_m_s, s.east_m_s, s.down_m_s)
+            )
+
+    truth.on_sample = on_truth
+    task = asyncio.create_task(tap())
+    try:
+        yield rec
+    finally:
+        task.cancel()
+        truth.on_sample = None
+        await vehicle.close()
 
 
 def fly_px4(

@@ -49,8 +49,8 @@ def test_paper_scenario_on_real_px4_judged_on_its_truth(tmp_path: Path, battery:
         assert switches[0]["latency_s"] < 1.0
     else:
         assert switches == []
-    # PX4 flew with EKF2 set for SIH's IMU (sitl.px4_sih.SIH_EKF2_PARAMS): its estimate,
-    # and so the truth PX4 flies, is 3-4x closer (bench/px4_hover.py)
+    # PX4 flew with EKF2 set for SIH's IMU (sitl.px4_sih.SIH_EKF2_PARAMS): its estimate
+    # is about 2x closer to the truth PX4 flies (bench/px4_legs.py, docs/BENCHMARKS.md)
     console = (out / "px4" / "px4-console.log").read_text()
     for name, value in SIH_EKF2_PARAMS.items():  # PX4 prints "  NAME: curr: X -> new: Y"
         assert re.search(rf"{name}: curr: \S+ -> new: {float(value):.4f}", console), name
