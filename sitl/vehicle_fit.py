@@ -15,7 +15,7 @@ What PX4 showed (docs/BENCHMARKS.md "Simulated vehicle against PX4"):
 
 With EKF2's IMU noise set for SIH (`sitl.px4_sih.SIH_EKF2_PARAMS`, how the agent flies
 PX4) the loop and take-off are the same, the estimate's errors smaller and faster (0.115 m/s,
-1.5 s; 0.19 m, 2.0 s) and the land detector slower: `FIT_EKF2_FOR_SIH`.
+1.5 s; 0.19 m, 2.0 s): `FIT_EKF2_FOR_SIH`.
 
 `fitted()` applies these to `SimParams`; `loop_fit` re-derives the loop from recordings;
 `error_stats` measures the estimate's errors on a flight (PX4's or ours).
@@ -56,10 +56,12 @@ FIT = {
 
 
 # PX4 with EKF2's IMU noise set for SIH (sitl.px4_sih.SIH_EKF2_PARAMS, how `--px4` flies it;
-# tests/data/px4_ekf2sih_legs_{1,2}.npz, 2026-12-20): the same loop and take-off, a smaller
-# and faster estimate error (velocity 0.114-0.115 m/s per horizontal axis, e-fold 1.5 s;
-# vertical 0.122 m/s; position 0.15-0.24 m, e-fold 2.0-2.1 s; vertical 0.25-0.26 m) and a
-# slower land detector (4.6 s from touch-down to ON_GROUND, both flights)
+# tests/data/px4_ekf2sih_legs_{1,2,3}.npz, 2026-12-20): the same loop, take-off and landing,
+# a smaller and faster estimate error (velocity 0.114-0.115 m/s per horizontal axis, e-fold
+# 1.5 s; vertical 0.122-0.123 m/s; position 0.15-0.24 m, e-fold 2.0-2.1 s; vertical
+# 0.25-0.26 m). The land detector took 3.9-4.6 s from touch-down to ON_GROUND (default-EKF2
+# flights: 2.7-3.1 s); the fitted vehicle's 3.3 s is within 30 % of their mean (4.35 s), so
+# it is not refitted.
 FIT_EKF2_FOR_SIH = {
     **FIT,
     "bias_xy_m_s": 0.115,
@@ -68,7 +70,6 @@ FIT_EKF2_FOR_SIH = {
     "position_error_m": 0.19,
     "position_error_z_m": 0.25,
     "position_error_tau_s": 2.05,
-    "land_detect_s": 4.6,
 }
 FITS = {"sih": FIT_EKF2_FOR_SIH, "defaults": FIT}
 

@@ -120,15 +120,6 @@ def test_with_ekf2_set_for_sih_the_estimators_errors_are_px4s(key: str) -> None:
         assert default != pytest.approx(px4, rel=0.3), (default, px4)
 
 
-def test_with_ekf2_set_for_sih_the_land_detector_is_as_slow_as_on_px4() -> None:
-    want = float(np.mean([flight_metrics(f)["land_detect_s"] for f in SIH_FLIGHTS]))
-    got = float(np.mean([flight_metrics(_fitted_flight(s, "sih"))["land_detect_s"]
-                         for s in range(3)]))  # fmt: skip
-    assert got == pytest.approx(want, rel=0.3), (got, want)
-    default = flight_metrics(_fitted_flight(0))["land_detect_s"]
-    assert default != pytest.approx(want, rel=0.3), (default, want)
-
-
 def test_takeoff_and_landing_are_as_slow_as_on_px4() -> None:
     px4 = [flight_metrics(f) for f in FLIGHTS]
     ours = [flight_metrics(_fitted_flight(s)) for s in range(6)]
@@ -138,6 +129,20 @@ def test_takeoff_and_landing_are_as_slow_as_on_px4() -> None:
         got = float(np.mean([m[key] for m in ours]))
         assert got == pytest.approx(want, rel=0.3), (key, got, want)
         assert old[key] != pytest.approx(want, rel=0.3), (key, old[key], want)
+
+
+def test_with_ekf2_set_for_sih_takeoff_and_landing_are_still_px4s() -> None:
+    """The take-off and landing model is shared by both fits; SIH-set EKF2 flights agree with
+    it (land descent 0.55 m/s is close to the old vehicle's too, so only size is checked)."""
+    px4 = [flight_metrics(f) for f in SIH_FLIGHTS]
+    ours = [flight_metrics(_fitted_flight(s, "sih")) for s in range(6)]
+    old = flight_metrics(_old_flight(0))
+    for key in ("takeoff_s", "descent_m_s", "land_detect_s"):
+        want = float(np.nanmean([m[key] for m in px4]))
+        got = float(np.mean([m[key] for m in ours]))
+        assert got == pytest.approx(want, rel=0.3), (key, got, want)
+        if key != "descent_m_s":
+            assert old[key] != pytest.approx(want, rel=0.3), (key, old[key], want)
 
 
 def test_a_px4_fit_scenario_flies_the_fitted_vehicle_and_the_agent_as_on_px4() -> None:
