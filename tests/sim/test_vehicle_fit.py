@@ -131,6 +131,16 @@ def test_takeoff_and_landing_are_as_slow_as_on_px4() -> None:
         assert old[key] != pytest.approx(want, rel=0.3), (key, old[key], want)
 
 
+def test_with_ekf2_set_for_sih_each_leg_ends_within_the_issues_bound() -> None:
+    # PX4 repeats its own legs to 3 cm with this setting; the issue's 0.3 m is met (0.25 m
+    # measured), its 30 % rise time is not (36 %) and is not asserted
+    px4 = [controlled_legs(f) for f in SIH_FLIGHTS]
+    pos_m, _ = _misfit(controlled_legs(fly_sim(_deterministic(fitted()))), px4)
+    assert pos_m <= 0.3, pos_m
+    old_m, _ = _misfit(controlled_legs(fly_sim(_deterministic(SimParams()))), px4)
+    assert old_m > 0.3, old_m
+
+
 def test_with_ekf2_set_for_sih_takeoff_and_landing_are_still_px4s() -> None:
     """The take-off and landing model is shared by both fits; SIH-set EKF2 flights agree with
     it (land descent 0.55 m/s is close to the old vehicle's too, so only size is checked)."""
