@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from agent.evaluation.metrics import true_runs
 from agent.link import VelocitySetpoint
 from sitl.px4_sih import SIH_EKF2_PARAMS, TruthTap, px4_with_truth, recording
 
@@ -92,15 +93,9 @@ def _metrics(
 
 
 def _longest_run(t: np.ndarray, mask: np.ndarray) -> float:
-    best, start = 0.0, None
-    for ti, m in zip(t, mask, strict=True):
-        if m and start is None:
-            start = ti
-        elif not m and start is not None:
-            best, start = max(best, ti - start), None
-    if start is not None:
-        best = max(best, t[-1] - start)
-    return best
+    """Seconds from a run's first True sample to the sample that ends it (or the last)."""
+    last = len(t) - 1
+    return max((t[min(e + 1, last)] - t[s] for s, e in true_runs(mask)), default=0.0)
 
 
 def main() -> None:

@@ -112,7 +112,8 @@ def triggered(
     return bool((rho[a:b] > 0).any())
 
 
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+def true_runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """(first, last) indices, inclusive, of each run of True in `mask`."""
     if not mask.any():
         return []
     edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
@@ -155,7 +156,7 @@ def rule_metrics(
     finite = known[np.isfinite(known)]
     yes_no = len(np.unique(finite)) <= 2
     bad = s < 0
-    runs = _runs(bad)
+    runs = true_runs(bad)
     first = float(t0_s + np.flatnonzero(bad)[0] * dt) if bad.any() else None
     return RuleMetrics(
         rule_id,
