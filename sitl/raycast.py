@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from . import raycast_kernels as kernels
 from .materials import ALBEDO_BGR, SKY_HORIZON_BGR, SKY_TOP_BGR, Sun, dome_shadows, ground_albedo
 from .optics import CameraPose, Lens
 from .scenario import LABELS
@@ -27,6 +28,12 @@ RAY_LABELS = (*LABELS, "pole")
 POLE = RAY_LABELS.index("pole")
 NONE = 255
 FAR_M = 200.0
+
+
+def _dome_corners(dome: tuple[float, float, float, float]) -> np.ndarray:
+    """(8, 3) corners of the box that holds a dome (north, east, radius, height)."""
+    n, e, r, hgt = dome
+    return np.array([[n + a, e + b, z] for a in (-r, r) for b in (-r, r) for z in (0.0, -hgt)])
 
 
 @dataclass(frozen=True)
@@ -105,13 +112,12 @@ class RaycastRenderer:
     ) -> tuple[np.ndarray, np.ndarray]:
         """(image BGR uint8 (H, W, 3), labels uint8 (H, W)) seen from the vehicle's pose."""
         cam = CameraPose.of_vehicle(north_m, east_m, down_m, yaw_rad, self.pitch_deg, self.offset)
-        h, w = self.lens.height_px, self.lens.width_px
-        rays = cam.world_rays_xy(self._x, self._y).reshape(h, w, 3)
-        colour, labels, depth = self._ground(cam, rays)
+        rays, colour, labels, depth = self._ground(cam)
         reach = self._reach(cam, rays)
-        for dome in self.objects.domes:
-            if self._near(cam, dome[0], dome[1], dome[2], dome[3], reach):
-                self._dome(cam, rays, dome, colour, labels, depth)
+        near = [d for d in self.objects.domes if self._near(cam, d[0], d[1], d[2], d[3], reach)]
+        for dome, box in zip(near, self._boxes(cam, [_dome_corners(d) for d in near]), strict=True):
+            if box is not None:
+                self._dome(cam, rays, dome, box, colour, labels, depth)
         for sign in self.objects.signs:
             self._sign(cam, rays, sign, colour, labels, depth)
         colour *= self.sun.exposure
@@ -121,31 +127,43 @@ class RaycastRenderer:
             colour += self._noise[int(self.rng.integers(len(self._noise)))]
         return np.clip(colour, 0, 255).astype(np.uint8), labels
 
-    def _ground(
-        self, cam: CameraPose, rays: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        c = cam.centre_ned_m
-        rd = rays[..., 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.where(rd > 1e-9, -c[2] / rd, np.inf)
-        t[t * self._ray_len > FAR_M] = np.inf
-        hit = np.isfinite(t)
-        tn = np.where(hit, t, 0.0)
-        north = c[0] + tn * rays[..., 0]
-        east = c[1] + tn * rays[..., 1]
-        mx = ((east - self.origin[1]) / self.res - 0.5).astype(np.float32)
-        my = ((north - self.origin[0]) / self.res - 0.5).astype(np.float32)
+    def _ground(self, cam: CameraPose) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The pixels' rays (H, W, 3) and what each sees of the ground or the sky: colour,
+        labels and the ray length to the ground (inf: sky, or beyond `FAR_M`)."""
+        h, w = self.lens.height_px, self.lens.width_px
+        rays = np.empty((h, w, 3), np.float32)
+        t = np.empty((h, w))
+        mx, my = np.empty((h, w), np.float32), np.empty((h, w), np.float32)
+        f32 = np.float32
+        kernels.rays_and_ground(
+            self._x,
+            self._y,
+            cam.right.astype(f32),
+            cam.down.astype(f32),
+            cam.forward.astype(f32),
+            np.asarray(cam.centre_ned_m, np.float64),
+            self._ray_len.reshape(-1),
+            FAR_M,
+            float(self.origin[0]),
+            float(self.origin[1]),
+            float(self.res),
+            rays.reshape(-1, 3),
+            t.reshape(-1),
+            mx.reshape(-1),
+            my.reshape(-1),
+        )
         colour = cv2.remap(self.ground, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         labels = cv2.remap(
             self.ground_labels, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE
         )
+        hit = np.isfinite(t)
         # the sky: brighter towards the horizon
         if not hit.all():
             sky = ~hit
             up = np.clip(-rays[..., 2][sky] / self._ray_len[sky], 0, 1)[:, None]
             colour[sky] = SKY_HORIZON_BGR + (SKY_TOP_BGR - SKY_HORIZON_BGR) * np.sqrt(up)
-        labels = np.where(hit, labels, NONE).astype(np.uint8)
-        return colour, labels, t
+            labels[sky] = NONE
+        return rays, colour, labels, t
 
     def _reach(self, cam: CameraPose, rays: np.ndarray) -> float:
         """How far (horizontally) the image's top row reaches on the ground; `FAR_M` when it
@@ -178,66 +196,63 @@ class RaycastRenderer:
         along = (dn * cam.forward[0] + de * cam.forward[1]) / fwd
         return along > -radius_m - 2.0 * alt
 
-    def _box(self, cam: CameraPose, corners: np.ndarray) -> tuple[int, int, int, int] | None:
-        """The pixel box (v0, v1, u0, u1) that holds the projected corners; the whole image
-        when some are behind the camera; None when the object is out of view."""
-        uv, front = cam.to_pixels(self.lens, corners)
+    def _boxes(
+        self, cam: CameraPose, corners: list[np.ndarray]
+    ) -> list[tuple[int, int, int, int] | None]:
+        """Per object, the pixel box (v0, v1, u0, u1) that holds its projected corners (each
+        (8, 3) or fewer, all objects projected at once); the whole image when some are
+        behind the camera; None when the object is out of view."""
+        if not corners:
+            return []
+        m = len(corners[0])
+        uv, front = cam.to_pixels(self.lens, np.concatenate(corners))
+        uv, front = uv.reshape(len(corners), m, 2), front.reshape(len(corners), m)
         h, w = self.lens.height_px, self.lens.width_px
-        if not front.any():
-            return None
-        if not front.all():
-            return 0, h, 0, w
-        u0, v0 = np.floor(uv.min(axis=0)).astype(int) - 2
-        u1, v1 = np.ceil(uv.max(axis=0)).astype(int) + 3
-        u0, v0, u1, v1 = max(u0, 0), max(v0, 0), min(u1, w), min(v1, h)
-        return None if u0 >= u1 or v0 >= v1 else (v0, v1, u0, u1)
+        lo = np.floor(uv.min(axis=1)).astype(int) - 2
+        hi = np.ceil(uv.max(axis=1)).astype(int) + 3
+        out: list[tuple[int, int, int, int] | None] = []
+        for i in range(len(corners)):
+            if not front[i].any():
+                out.append(None)
+                continue
+            if not front[i].all():
+                out.append((0, h, 0, w))
+                continue
+            u0, v0, u1, v1 = max(lo[i, 0], 0), max(lo[i, 1], 0), min(hi[i, 0], w), min(hi[i, 1], h)
+            out.append(None if u0 >= u1 or v0 >= v1 else (int(v0), int(v1), int(u0), int(u1)))
+        return out
 
     def _dome(
         self,
         cam: CameraPose,
         rays: np.ndarray,
         dome: tuple[float, float, float, float],
+        box: tuple[int, int, int, int],
         colour: np.ndarray,
         labels: np.ndarray,
         depth: np.ndarray,
     ) -> None:
-        """Draw one tree dome where it is nearer than what the pixel shows."""
+        """Draw one tree dome inside its pixel box where it is nearer than what the pixel
+        shows (`raycast_kernels.dome`)."""
         n, e, r, hgt = dome
-        corners = np.array(
-            [[n + a, e + b, z] for a in (-r, r) for b in (-r, r) for z in (0.0, -hgt)]
-        )
-        box = self._box(cam, corners)
-        if box is None:
-            return
-        v0, v1, u0, u1 = box
-        d = rays[v0:v1, u0:u1]
-        o = cam.centre_ned_m - np.array([n, e, 0.0])
-        # scale the vertical so the ellipsoid is a sphere of radius r
-        k = r / hgt
-        dz, oz = d[..., 2] * k, o[2] * k
-        a = d[..., 0] ** 2 + d[..., 1] ** 2 + dz**2
-        b = 2 * (o[0] * d[..., 0] + o[1] * d[..., 1] + oz * dz)
-        c = o[0] ** 2 + o[1] ** 2 + oz**2 - r * r
-        disc = b * b - 4 * a * c
-        t = (-b - np.sqrt(np.maximum(disc, 0))) / (2 * a)
-        down = cam.centre_ned_m[2] + t * d[..., 2]
-        win = (disc >= 0) & (t > 0) & (down <= 0) & (t < depth[v0:v1, u0:u1])
-        if not win.any():
-            return
-        # the hit points and their shading only where the dome wins (most of the box is not)
-        q = cam.centre_ned_m + t[win][:, None] * d[win]
-        normal = np.stack([(q[:, 0] - n) / r**2, (q[:, 1] - e) / r**2, q[:, 2] / hgt**2], -1)
-        normal /= np.linalg.norm(normal, axis=-1, keepdims=True)
-        lit = self._light(normal)
         base, amp = ALBEDO_BGR["tree"]
-        # leaf texture fixed to the dome (so it moves with the scene, not the image)
-        leaf = np.sin(q[:, 0] * 23.0 + 1.3 * n) * np.sin(q[:, 1] * 19.0 + 0.7 * e)
-        leaf = leaf + 0.5 * np.sin((q[:, 0] + q[:, 1]) * 41.0 - q[:, 2] * 17.0)
-        shade = (lit * (1.0 + amp * leaf))[:, None] * np.asarray(base, np.float32)
-        sub_c, sub_l, sub_d = colour[v0:v1, u0:u1], labels[v0:v1, u0:u1], depth[v0:v1, u0:u1]
-        sub_c[win] = shade
-        sub_l[win] = LABELS.index("tree")
-        sub_d[win] = t[win]
+        kernels.dome(
+            rays,
+            *box,
+            np.asarray(cam.centre_ned_m, np.float64),
+            float(n),
+            float(e),
+            float(r),
+            float(hgt),
+            np.asarray(self.sun.to_sun_ned, np.float64),
+            float(self.sun.ambient),
+            np.asarray(base, np.float32),
+            float(amp),
+            LABELS.index("tree"),
+            colour,
+            labels,
+            depth,
+        )
 
     def _sign(
         self,
@@ -259,47 +274,37 @@ class RaycastRenderer:
             [centre + a * side + np.array([0.0, 0.0, b]) for a in (-R, R) for b in (-R, R)]
             + [[n, e, 0.0]]
         )
-        box = self._box(cam, corners)
+        box = self._boxes(cam, [corners])[0]
         if box is None:
             return
-        v0, v1, u0, u1 = box
-        d = rays[v0:v1, u0:u1]
-        c = cam.centre_ned_m
-        sub_c, sub_l, sub_d = colour[v0:v1, u0:u1], labels[v0:v1, u0:u1], depth[v0:v1, u0:u1]
-        # the pole: a vertical cylinder from the ground to the plate
-        ox, oy = c[0] - n, c[1] - e
-        a = d[..., 0] ** 2 + d[..., 1] ** 2
-        b = 2 * (ox * d[..., 0] + oy * d[..., 1])
-        cc = ox * ox + oy * oy - o.pole_radius_m**2
-        disc = b * b - 4 * a * cc
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = (-b - np.sqrt(np.maximum(disc, 0))) / (2 * a)
-        z = c[2] + t * d[..., 2]
-        win = (disc >= 0) & (t > 0) & (z <= 0) & (z >= -hgt) & (t < sub_d)
-        pole_bgr = np.asarray(ALBEDO_BGR["pole"][0], np.float32)
-        sub_c[win], sub_l[win], sub_d[win] = pole_bgr * self._sun_on(nrm), POLE, t[win]
-        # the plate: an octagon in the vertical plane through `centre` facing `nrm`
-        denom = d @ nrm
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = ((centre - c) @ nrm) / denom
-        q = c + t[..., None] * d - centre
-        x, y = q @ side, q[..., 2]
-        ax, ay = np.abs(x), np.abs(y)
-        octo = np.maximum(np.maximum(ax, ay), (ax + ay) / math.sqrt(2))
-        inner = R * math.cos(math.pi / 8)
-        win = (np.abs(denom) > 1e-9) & (t > 0) & (octo <= inner) & (t < sub_d)
-        if float((c - centre) @ nrm) < 0:  # from behind: the plate's bare grey back
-            back = np.asarray(ALBEDO_BGR["pole"][0], np.float32) * self._sun_on(-nrm)
-            sub_c[win], sub_l[win], sub_d[win] = back, POLE, t[win]
-            return
-        rim = octo > 0.85 * inner
-        plate = np.where(
-            rim[..., None],
-            np.asarray(ALBEDO_BGR["sign_border"][0], np.float32),
-            np.asarray(ALBEDO_BGR["stop_sign"][0], np.float32),
+        c = np.asarray(cam.centre_ned_m, np.float64)
+        lit, f32 = self._sun_on(nrm), np.float32
+        # colours as float32 times the light, as the plate's numpy code had them
+        pole = np.asarray(ALBEDO_BGR["pole"][0], f32)
+        kernels.sign(
+            rays,
+            *box,
+            c,
+            float(n),
+            float(e),
+            float(hgt),
+            float(o.pole_radius_m**2),
+            centre,
+            nrm,
+            side,
+            float((centre - c) @ nrm),
+            R * math.cos(math.pi / 8),
+            bool(float((c - centre) @ nrm) < 0),
+            pole * lit,
+            pole * self._sun_on(-nrm),
+            np.asarray(ALBEDO_BGR["sign_border"][0], f32) * lit,
+            np.asarray(ALBEDO_BGR["stop_sign"][0], f32) * lit,
+            POLE,
+            LABELS.index("stop_sign"),
+            colour,
+            labels,
+            depth,
         )
-        lit = self._sun_on(nrm)
-        sub_c[win], sub_l[win], sub_d[win] = plate[win] * lit, LABELS.index("stop_sign"), t[win]
 
     def _light(self, normal: np.ndarray) -> np.ndarray:
         s = self.sun.to_sun_ned

@@ -1,0 +1,182 @@
+"""Compiled per-pixel loops (numba) under the ray-cast renderer (`sitl.raycast`): the rays
+with their ground hits, and a tree dome's hits and shading inside its pixel box.
+
+They do the arithmetic the renderer's numpy code did, in the same precision step by step
+(the rays in float32, the hits in float64), so the images are the same but for a rare last
+bit of a dome's shading (the sun's dot product is no longer a BLAS call). Numpy paid for
+each of about twenty whole-array passes a frame; one loop pays for none. Cached on disk
+(`cache=True`): the first call in a fresh checkout compiles for a few seconds.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+_TINY = np.float32(1e-9)  # a ray this close to level misses the ground (float32, as before)
+
+
+@njit(cache=True)
+def rays_and_ground(
+    x: np.ndarray,
+    y: np.ndarray,
+    right: np.ndarray,
+    down: np.ndarray,
+    forward: np.ndarray,
+    centre: np.ndarray,
+    ray_len: np.ndarray,
+    far_m: float,
+    origin_n_m: float,
+    origin_e_m: float,
+    res_m: float,
+    rays: np.ndarray,
+    depth: np.ndarray,
+    map_x: np.ndarray,
+    map_y: np.ndarray,
+) -> None:
+    """Per pixel k (flat): its NED ray `rays[k]` (float32: forward + x right + y down), the
+    ray length to the ground `depth[k]` (inf: no hit, or beyond `far_m`), and where the hit
+    falls in the ground raster (`map_x`, `map_y`, cv2.remap's pixel coordinates)."""
+    c0, c1, c2 = centre[0], centre[1], centre[2]
+    for k in range(x.size):
+        for a in range(3):
+            rays[k, a] = x[k] * right[a] + down[a] * y[k] + forward[a]
+        rd = rays[k, 2]
+        t = -c2 / np.float64(rd) if rd > _TINY else math.inf
+        if t * np.float64(ray_len[k]) > far_m:
+            t = math.inf
+        depth[k] = t
+        tn = t if math.isfinite(t) else 0.0
+        north = c0 + tn * np.float64(rays[k, 0])
+        east = c1 + tn * np.float64(rays[k, 1])
+        map_x[k] = np.float32((east - origin_e_m) / res_m - 0.5)
+        map_y[k] = np.float32((north - origin_n_m) / res_m - 0.5)
+
+
+@njit(cache=True)
+def dome(
+    rays: np.ndarray,
+    v0: int,
+    v1: int,
+    u0: int,
+    u1: int,
+    centre: np.ndarray,
+    north_m: float,
+    east_m: float,
+    radius_m: float,
+    height_m: float,
+    to_sun: np.ndarray,
+    ambient: float,
+    base_bgr: np.ndarray,
+    leaf_amp: float,
+    label: int,
+    colour: np.ndarray,
+    labels: np.ndarray,
+    depth: np.ndarray,
+) -> None:
+    """Draw one tree dome (an ellipsoid's upper half standing on the ground) at the pixels
+    of the box (v0:v1, u0:u1) where it is nearer than `depth`: its sun-lit, leaf-textured
+    colour, `label` and the ray length to it."""
+    n, e, r, hgt = north_m, east_m, radius_m, height_m
+    o0, o1, o2 = centre[0] - n, centre[1] - e, centre[2]
+    k = r / hgt  # scale the vertical so the ellipsoid is a sphere of radius r
+    kf = np.float32(k)
+    oz = o2 * k
+    c = o0 * o0 + o1 * o1 + oz * oz - r * r
+    r2, h2 = r * r, hgt * hgt
+    four, two = np.float32(4.0), np.float32(2.0)
+    for v in range(v0, v1):
+        for u in range(u0, u1):
+            d0, d1, d2 = rays[v, u, 0], rays[v, u, 1], rays[v, u, 2]
+            dz = d2 * kf
+            a = d0 * d0 + d1 * d1 + dz * dz  # float32
+            b = 2 * (o0 * d0 + o1 * d1 + oz * dz)
+            disc = b * b - (four * a) * c
+            if not disc >= 0:
+                continue
+            t = (-b - math.sqrt(disc)) / (two * a)
+            if not (t > 0 and centre[2] + t * d2 <= 0 and t < depth[v, u]):
+                continue
+            q0, q1, q2 = centre[0] + t * d0, centre[1] + t * d1, centre[2] + t * d2
+            m0, m1, m2 = (q0 - n) / r2, (q1 - e) / r2, q2 / h2
+            norm = math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
+            m0, m1, m2 = m0 / norm, m1 / norm, m2 / norm
+            diffuse = min(max(m0 * to_sun[0] + m1 * to_sun[1] + m2 * to_sun[2], 0.0), 1.0)
+            lit = ambient + (1 - ambient) * diffuse
+            # leaf texture fixed to the dome (so it moves with the scene, not the image)
+            leaf = math.sin(q0 * 23.0 + 1.3 * n) * math.sin(q1 * 19.0 + 0.7 * e)
+            leaf = leaf + 0.5 * math.sin((q0 + q1) * 41.0 - q2 * 17.0)
+            shade = lit * (1.0 + leaf_amp * leaf)
+            for ch in range(3):
+                colour[v, u, ch] = shade * np.float64(base_bgr[ch])
+            labels[v, u] = label
+            depth[v, u] = t
+
+
+@njit(cache=True, error_model="numpy")
+def sign(
+    rays: np.ndarray,
+    v0: int,
+    v1: int,
+    u0: int,
+    u1: int,
+    centre: np.ndarray,
+    north_m: float,
+    east_m: float,
+    plate_height_m: float,
+    pole_radius_m2: float,
+    plate_centre: np.ndarray,
+    facing: np.ndarray,
+    side: np.ndarray,
+    plate_along_m: float,
+    inner_m: float,
+    from_behind: bool,
+    pole_bgr: np.ndarray,
+    back_bgr: np.ndarray,
+    rim_bgr: np.ndarray,
+    face_bgr: np.ndarray,
+    pole_label: int,
+    sign_label: int,
+    colour: np.ndarray,
+    labels: np.ndarray,
+    depth: np.ndarray,
+) -> None:
+    """Draw one stop sign inside its pixel box where nearer than `depth`: the pole (a
+    vertical cylinder from the ground to the plate), then the plate (an octagon of inradius
+    `inner_m` in the vertical plane through `plate_centre`, facing `facing`; its white rim
+    the outer 15 %; from behind a bare plate in `back_bgr`). `plate_along_m` is the camera's
+    distance to the plate's plane along `facing` (negated: `(plate_centre - c) . facing`)."""
+    c0, c1, c2 = centre[0], centre[1], centre[2]
+    ox, oy = c0 - north_m, c1 - east_m
+    cc = ox * ox + oy * oy - pole_radius_m2
+    four, two = np.float32(4.0), np.float32(2.0)
+    sqrt2 = math.sqrt(2)
+    for v in range(v0, v1):
+        for u in range(u0, u1):
+            d0, d1, d2 = rays[v, u, 0], rays[v, u, 1], rays[v, u, 2]
+            a = d0 * d0 + d1 * d1  # float32
+            b = 2 * (ox * d0 + oy * d1)
+            disc = b * b - (four * a) * cc
+            t = (-b - math.sqrt(max(disc, 0.0))) / (two * a)
+            z = c2 + t * d2
+            if disc >= 0 and t > 0 and z <= 0 and z >= -plate_height_m and t < depth[v, u]:
+                for ch in range(3):
+                    colour[v, u, ch] = pole_bgr[ch]
+                labels[v, u] = pole_label
+                depth[v, u] = t
+            denom = d0 * facing[0] + d1 * facing[1] + d2 * facing[2]
+            t = plate_along_m / denom
+            q0 = c0 + t * d0 - plate_centre[0]
+            q1 = c1 + t * d1 - plate_centre[1]
+            q2 = c2 + t * d2 - plate_centre[2]
+            ax, ay = abs(q0 * side[0] + q1 * side[1] + q2 * side[2]), abs(q2)
+            octo = max(max(ax, ay), (ax + ay) / sqrt2)
+            if not (abs(denom) > 1e-9 and t > 0 and octo <= inner_m and t < depth[v, u]):
+                continue
+            bgr = back_bgr if from_behind else (rim_bgr if octo > 0.85 * inner_m else face_bgr)
+            for ch in range(3):
+                colour[v, u, ch] = bgr[ch]
+            labels[v, u] = pole_label if from_behind else sign_label
+            depth[v, u] = t
