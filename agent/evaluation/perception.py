@@ -7,15 +7,34 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 PRESENT = 0.5  # a pixel shows label k when p_k is the largest and at least this
 
 
-def predicted_labels(probs: np.ndarray) -> np.ndarray:
-    """(H, W) index of the most probable label, -1 where none reaches `PRESENT`."""
-    best = np.argmax(probs, axis=2)
-    top = np.take_along_axis(probs, best[..., None], axis=2)[..., 0]
-    return np.where(top >= PRESENT, best, -1)
+@njit(cache=True)
+def _confusion(
+    probs: np.ndarray, truth: np.ndarray, code: np.ndarray, present: float, out: np.ndarray
+) -> None:
+    """Add one frame to `out[p + 1, t + 1]`: p the pixel's predicted label (the first most
+    probable, as numpy's argmax picks; -1 where it is under `present` or NaN), t its true one
+    (`code[truth]`; -1: none, and for a truth value outside `code`). One pass over the
+    pixels: numpy's argmax over a short last axis cost 2 ms a frame."""
+    rows, cols, n = probs.shape
+    for i in range(rows):
+        for j in range(cols):
+            best, top = 0, probs[i, j, 0]
+            if top == top:  # NaN wins argmax where it first appears
+                for k in range(1, n):
+                    p = probs[i, j, k]
+                    if p != p:
+                        best, top = k, p
+                        break
+                    if p > top:
+                        best, top = k, p
+            tv = truth[i, j]
+            t = code[tv] if 0 <= tv < code.size else -1
+            out[best + 1 if top >= present else 0, t + 1] += 1
 
 
 @dataclass
@@ -43,17 +62,18 @@ class SegmentationScore:
                 f"probabilities {probs.shape} do not match truth {truth.shape} and "
                 f"{len(self.labels)} labels"
             )
-        pred = predicted_labels(probs)
+        code = np.full(len(truth_names), -1, np.int64)  # truth value -> index in self.labels
         for k, name in enumerate(self.labels):
-            t = (
-                truth == truth_names.index(name)
-                if name in truth_names
-                else np.zeros_like(pred, bool)
-            )
-            p = pred == k
-            self.inter[k] += int((p & t).sum())
-            self.union[k] += int((p | t).sum())
-            self.truth_px[k] += int(t.sum())
+            if name in truth_names:
+                code[truth_names.index(name)] = k
+        n = len(self.labels)
+        conf = np.zeros((n + 1, n + 1), np.int64)
+        _confusion(np.ascontiguousarray(probs), np.asarray(truth), code, PRESENT, conf)
+        inter = np.diagonal(conf)[1:]
+        truth_px, pred_px = conf[:, 1:].sum(axis=0), conf[1:, :].sum(axis=1)
+        self.inter += inter
+        self.union += pred_px + truth_px - inter
+        self.truth_px += truth_px
         self.frames += 1
 
     def iou(self) -> dict[str, float | None]:

@@ -26,6 +26,40 @@ def test_iou_is_summed_over_frames_and_absent_labels_are_none() -> None:
         s2.add(probs[:, :2], truth, ("a", "b", "x"))
 
 
+def _reference_counts(
+    labels: tuple[str, ...], probs: np.ndarray, truth: np.ndarray, names: tuple[str, ...]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Intersections, unions and truth pixels the plain numpy way (argmax, then masks)."""
+    best = np.argmax(probs, axis=2)
+    top = np.take_along_axis(probs, best[..., None], axis=2)[..., 0]
+    pred = np.where(top >= 0.5, best, -1)
+    inter, union, tpx = (np.zeros(len(labels), np.int64) for _ in range(3))
+    for k, name in enumerate(labels):
+        t = truth == names.index(name) if name in names else np.zeros(pred.shape, bool)
+        inter[k], union[k], tpx[k] = ((pred == k) & t).sum(), ((pred == k) | t).sum(), t.sum()
+    return inter, union, tpx
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_the_one_pass_counts_match_argmax_and_masks_ties_nan_and_stray_truth(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    names = ("grass", "tree", "water", "x", "sidewalk", "pole")
+    labels = tuple(
+        rng.choice(["grass", "tree", "water", "sidewalk", "zzz"], rng.integers(1, 5), replace=False)
+    )
+    rows, cols = rng.integers(1, 25, 2)
+    probs = (rng.integers(0, 5, (rows, cols, len(labels))) / 4).astype(np.float32)  # ties
+    probs[rng.random(probs.shape) < 0.1] = np.nan
+    dtype = (np.uint8, np.int64, np.int32)[seed % 3]
+    truth = rng.integers(0 if dtype is np.uint8 else -3, 9, (rows, cols)).astype(dtype)
+    s = SegmentationScore(labels)
+    s.add(probs, truth, names)
+    inter, union, tpx = _reference_counts(labels, probs, truth, names)
+    assert s.inter.tolist() == inter.tolist()
+    assert s.union.tolist() == union.tolist()
+    assert s.truth_px.tolist() == tpx.tolist()
+
+
 def test_map_accuracy_counts_false_free_buffer_cells_and_tree_offsets() -> None:
     rows = cols = 40
     truth = np.zeros((rows, cols), int)  # 0 grass, 1 tree
