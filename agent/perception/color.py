@@ -35,6 +35,7 @@ class ColorSegmenter:
             else None
         )
         self._luts: dict[tuple[str, ...], np.ndarray] = {}
+        self._cell_luts: dict[tuple[str, ...], np.ndarray] = {}
 
     def _lut(self, labels: tuple[str, ...]) -> np.ndarray:
         if labels in self._luts:
@@ -51,6 +52,12 @@ class ColorSegmenter:
             return self._luts[labels]
         self._luts[labels] = self._ellipses(labels)
         return self._luts[labels]
+
+    def _lut_by_cell(self, labels: tuple[str, ...]) -> np.ndarray:
+        """(BINS**3, n): `_lut` with a cell's labels side by side (one row per lookup)."""
+        if labels not in self._cell_luts:
+            self._cell_luts[labels] = np.ascontiguousarray(self._lut(labels).T)
+        return self._cell_luts[labels]
 
     def _ellipses(self, labels: tuple[str, ...]) -> np.ndarray:
         """(n, BINS**3) probabilities from each label's palette colour and spread."""
@@ -77,9 +84,9 @@ class ColorSegmenter:
 
     def segment(self, frame_bgr: np.ndarray, labels: tuple[str, ...]) -> np.ndarray:
         frame = check_frame(frame_bgr)
-        lut = self._lut(tuple(labels))
-        planar = np.take(lut, colour_cells(frame), axis=1)  # (n, H, W): each label contiguous
-        if self.kernel is not None:
-            for k in range(planar.shape[0]):
-                cv2.morphologyEx(planar[k], cv2.MORPH_OPEN, self.kernel, dst=planar[k])
-        return np.ascontiguousarray(planar.transpose(1, 2, 0))
+        lut = self._lut_by_cell(tuple(labels))
+        probs = np.take(lut, colour_cells(frame), axis=0)  # (H, W, n)
+        if self.kernel is not None:  # OpenCV opens each channel on its own, all in one call
+            opened = cv2.morphologyEx(probs, cv2.MORPH_OPEN, self.kernel)
+            probs = opened.reshape(probs.shape)
+        return probs
