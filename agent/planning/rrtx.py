@@ -460,7 +460,7 @@ def warm_up() -> None:
     for step, batch in ((2, 10**9), (0, 0)):
         rr = RRTX(pr, seed=0, lattice_step=step)
         rr.batch_repair_edges = batch
-        rr.solve(1.0)
+        rr.solve(0.0)  # one pass: without a lattice `solve` grows until its deadline
         c2 = cost.copy()
         c2[2:6, 2:6] = np.inf
         c2[1:3, 1:3] = 1.0
