@@ -15,7 +15,7 @@ import numpy as np
 
 from .config import AgentConfig, CameraConfig
 from .mapping.camera_model import Intrinsics, Mount, Pose
-from .mapping.costmap import CostParams, build_costmap, update_costmap
+from .mapping.costmap import CostParams, build_costmap, stop_sign_cells, update_costmap
 from .mapping.grid import GridSpec, Window
 from .mapping.projection import project_frame
 from .mapping.raised import find_raised, hidden_behind, raised_observation, seen_at_height
@@ -115,6 +115,7 @@ class WorldModel:
             self.cfg.map.max_range_m,
             hidden=self._hidden(probs, pose),
         )
+        before = self._stop_cells(obs.window)
         win = self.sgrid.update(obs, t_s)
         if win.empty:
             return win
@@ -125,9 +126,17 @@ class WorldModel:
             rgrid.update(raised_observation(win, objs, self.grid, RAISED_RADIUS_M, seen), t_s)
             self.sgrid.probs[win.slices][..., k] = rgrid.probs[win.slices][..., 0]
         self.cmap, dirty = update_costmap(self.cmap, self.sgrid.probs, self.sgrid.known, win)
-        self.view = BeliefView(self.cmap, self.sgrid.snapshot())
+        # only `win` changed: the same stop-sign cells there mean the same stop signs
+        same = np.array_equal(before, self._stop_cells(win))
+        self.view = BeliefView(
+            self.cmap, self.sgrid.snapshot(), self.view.stop_signs if same else None
+        )
         self.frames += 1
         return dirty
+
+    def _stop_cells(self, win: Window) -> np.ndarray:
+        sl = win.slices
+        return stop_sign_cells(self.sgrid.probs[sl], self.sgrid.known[sl], self.labels)
 
     def snapshot(self) -> dict[str, np.ndarray]:
         """Arrays for the flight record (cost map, labels, what was seen)."""

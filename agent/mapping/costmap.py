@@ -15,6 +15,8 @@ from .constants import LETHAL, OBSTACLE_PROBABILITY
 from .grid import GridSpec, Window
 from .inflation import distance_to_obstacles
 
+STOP_SIGN = "stop_sign"  # the label whose blobs are stop signs
+
 if TYPE_CHECKING:
     from ..rules import ModeRules
 
@@ -156,18 +158,27 @@ def update_costmap(
     return CostMap(spec, cost, dist, obstacle, new_known, p), dirty
 
 
+def stop_sign_cells(
+    probs: np.ndarray, known: np.ndarray, labels: tuple[str, ...], label: str = STOP_SIGN
+) -> np.ndarray:
+    """The cells (of any window of the grid) that read as a stop sign."""
+    if label not in labels:
+        return np.zeros(known.shape, bool)
+    return np.asarray((probs[..., labels.index(label)] > 0.5) & known)
+
+
 def stop_signs(
     probs: np.ndarray,
     known: np.ndarray,
     spec: GridSpec,
     labels: tuple[str, ...],
-    label: str = "stop_sign",
+    label: str = STOP_SIGN,
     min_cells: int = 2,
 ) -> list[tuple[float, float]]:
     """Centres (north, east) of the connected components of the stop-sign label."""
     if label not in labels:
         return []
-    mask = ((probs[:, :, labels.index(label)] > 0.5) & known).astype(np.uint8)
+    mask = stop_sign_cells(probs, known, labels, label).astype(np.uint8)
     n, _, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
     out = []
     for k in range(1, n):

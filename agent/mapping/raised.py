@@ -39,13 +39,15 @@ def find_raised(
     """Each blob of `prob` (H, W) >= 0.5 placed at `height_m`. A blob cut by the image
     border has a biased centre: it comes back with `whole=False`, to be left for a later
     frame (and not taken as evidence that nothing is there)."""
-    mask = (prob >= PRESENT).astype(np.uint8)
-    n, lab, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
-    h, w = prob.shape
     out: list[Raised] = []
     raised_pose = dataclasses.replace(pose, down_m=pose.down_m + height_m)
     if -raised_pose.down_m <= 0.1:
         return out  # the camera is not above that height
+    mask = (prob >= PRESENT).astype(np.uint8)
+    if not mask.any():
+        return out  # most frames: no such object in view (the labelling pass is the cost)
+    n, lab, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    h, w = prob.shape
     for k in range(1, n):
         x, y, bw, bh, area = stats[k]
         if area < min_px:

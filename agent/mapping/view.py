@@ -22,10 +22,19 @@ class BeliefView:
     each satisfied the exit rule's F[0,5] anew, and routes were screened across a ring that
     takes 7.5 s to cross under a 5 s rule. A closing keeps the band's width."""
 
-    def __init__(self, costmap: CostMap, grid: SemanticGrid) -> None:
+    def __init__(
+        self,
+        costmap: CostMap,
+        grid: SemanticGrid,
+        stops: Sequence[tuple[float, float]] | None = None,
+    ) -> None:
+        """`stops`: the grid's stop signs when the caller knows them unchanged (found anew
+        otherwise: a labelling pass over the whole grid)."""
         self.costmap = costmap
         self.grid = grid
-        self._stops = stop_signs(grid.probs, grid.known, grid.spec, grid.labels)
+        self._stops = (
+            stop_signs(grid.probs, grid.known, grid.spec, grid.labels) if stops is None else stops
+        )
 
     def _closed_at(self, k: int, i: int, j: int) -> float:
         """The closing of label k's layer (unseen cells 0) at cell (i, j), from the cells
