@@ -5,8 +5,9 @@ the ground on the sun's far side), stop signs as red octagons with a white rim o
 facing the scenario's start (from behind, a bare grey plate: labelled as the pole).
 Returns the image and the per-pixel truth labels it shows (for segmentation accuracy).
 
-Cost at 352x352 on this machine: 26 ms a frame median (`safenav bench render`); the ground
-is one `cv2.remap`, each object is solved only inside its projected bounding box.
+Cost at 352x352 on this machine: 6.4 ms a frame median (`safenav bench render`); the rays,
+their ground hits and the objects are compiled loops (`raycast_kernels`), the ground's
+colours one `cv2.remap`, each object solved only inside its projected bounding box.
 """
 
 from __future__ import annotations
