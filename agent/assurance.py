@@ -174,7 +174,7 @@ class ClearanceGuard:
     def __call__(self, est: Estimate, sp: VelocitySetpoint) -> VelocitySetpoint:
         n, e = est.pos_ned_m[0], est.pos_ned_m[1]
         cm = self.cmap
-        d0 = float(cm.dist_o_at(np.array([n]), np.array([e]))[0])
+        d0 = cm.dist_o_point(n, e)
         if not math.isfinite(d0) or d0 > self.clearance_m + 1.0:
             return sp  # nothing near: the common case, one lookup
         h = cm.spec.resolution_m

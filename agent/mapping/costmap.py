@@ -5,6 +5,7 @@ unknown cells. Rebuilding for a new mode is a pure function of the same semantic
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -107,6 +108,28 @@ class CostMap:
             )
         val = np.where(np.isnan(val), np.inf, val)
         return np.where(inside, val, 0.0)
+
+    def dist_o_point(self, north_m: float, east_m: float) -> float:
+        """`dist_o_at` at one point, the same arithmetic in plain floats: numpy's cost per
+        call (0.2 ms here) was paid at every setpoint by the guard and every sample by the
+        signals."""
+        sp, r = self.spec, self.spec.resolution_m
+        fi = (float(north_m) - sp.origin_n_m) / r - 0.5
+        fj = (float(east_m) - sp.origin_e_m) / r - 0.5
+        if not (-0.5 <= fi <= sp.rows - 0.5 and -0.5 <= fj <= sp.cols - 0.5):
+            return 0.0  # outside, or NaN
+        i0 = min(max(math.floor(fi), 0), sp.rows - 1)
+        j0 = min(max(math.floor(fj), 0), sp.cols - 1)
+        i1, j1 = min(i0 + 1, sp.rows - 1), min(j0 + 1, sp.cols - 1)
+        a, b = min(max(fi - i0, 0.0), 1.0), min(max(fj - j0, 0.0), 1.0)
+        d = self.dist_o_m
+        val = (
+            (1 - a) * (1 - b) * float(d[i0, j0])
+            + (1 - a) * b * float(d[i0, j1])
+            + a * (1 - b) * float(d[i1, j0])
+            + a * b * float(d[i1, j1])
+        )
+        return math.inf if math.isnan(val) else val
 
 
 def obstacle_mask(

@@ -54,7 +54,7 @@ class BeliefView:
         return float(dilated.min())
 
     def dist_o_m(self, north_m: float, east_m: float) -> float:
-        return float(self.costmap.dist_o_at(np.array([north_m]), np.array([east_m]))[0])
+        return self.costmap.dist_o_point(north_m, east_m)
 
     def label_probability(self, label: str, north_m: float, east_m: float) -> float:
         if label not in self.grid.labels:

@@ -182,3 +182,36 @@ def test_belief_view_fills_misread_cells_and_keeps_the_band_width() -> None:
     ref = ndimage.grey_closing(raw, size=HOLE_FILL_CELLS, mode="constant", cval=0.0)
     for i, j in [(i, j) for i in range(2, 38, 3) for j in range(2, 34, 3)]:
         assert at(i, j) == pytest.approx(ref[i, j]), (i, j)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.integers(0, 2**31 - 1),
+    st.lists(
+        st.tuples(
+            st.one_of(st.floats(-3, 13, allow_nan=False), st.sampled_from([np.nan, np.inf])),
+            st.one_of(st.floats(-8, 8, allow_nan=False), st.sampled_from([np.nan, -np.inf])),
+        ),
+        min_size=1,
+        max_size=20,
+    ),
+)
+def test_one_point_distance_is_the_array_lookup_bit_for_bit(seed: int, points: list) -> None:
+    """`dist_o_point` (plain floats, for the guard and the signals) gives exactly what
+    `dist_o_at` gives: inside, on the border, outside, NaN, and on maps without obstacles
+    (an infinite field)."""
+    rng = np.random.default_rng(seed)
+    spec = GridSpec(origin_n_m=-1.0, origin_e_m=-6.0, resolution_m=0.25, rows=36, cols=44)
+    labels = (
+        rng.choice([0, 2], size=spec.shape, p=[0.97, 0.03])
+        if seed % 4
+        else np.zeros(spec.shape, int)
+    )
+    cm = build_costmap(
+        spec, truth_grid(spec, labels).probs, truth_grid(spec, labels).known, params("normal")
+    )
+    centres = [(-1.0 + (i + 0.5) * 0.25, -6.0 + (j + 0.5) * 0.25) for i, j in ((0, 0), (7, 30))]
+    for n, e in [*points, *centres]:  # at a cell centre a weight is 0: 0 x inf is NaN
+        want = float(cm.dist_o_at(np.array([n]), np.array([e]))[0])
+        got = cm.dist_o_point(n, e)
+        assert got == want or (np.isnan(got) and np.isnan(want)), (n, e, got, want)
