@@ -20,11 +20,11 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from .offline import pred_robustness
+from . import pending_kernel as K
 from .ranges import Interval
 from .syntax import (
     Always,
@@ -39,10 +39,8 @@ from .syntax import (
     subformulas,
     window_samples,
 )
-from .windows import window_max, window_min
 
 INF = math.inf
-Arrays = tuple[np.ndarray, np.ndarray]
 
 
 class PendingBounds:
@@ -52,8 +50,9 @@ class PendingBounds:
     The samples come from the monitor's ring (a deque of tuples, signals in `names` order);
     they are copied into a numpy ring written twice (slots p and p + L), so the last L
     samples are always one contiguous view, at O(1) per sample. The evaluation plan (node
-    kinds, windows, child slots) is built once: hashing formulas per sample cost more than
-    the arithmetic."""
+    kinds, windows, child slots) is built once as flat arrays and run by one compiled loop
+    (`pending_kernel.evaluate`): hashing formulas per sample, then a numpy call per node,
+    cost more than the arithmetic."""
 
     def __init__(
         self,
@@ -68,7 +67,7 @@ class PendingBounds:
         self._buf = np.zeros((2 * cap, max(len(names), 1)))
         self._cap, self._pos, self._fill, self._seen = cap, 0, 0, 0
         self._m = -1
-        self._vals: list[Arrays] = []
+        self._lo = self._hi = np.zeros((0, 0))
         nodes: list[Formula] = []
         for t in targets:
             for f in subformulas(t):
@@ -76,7 +75,7 @@ class PendingBounds:
                     nodes.append(f)
         slot = {f: i for i, f in enumerate(nodes)}
         self._slot = {t: slot[t] for t in targets}
-        self._plan = [_compile(f, slot, rng, list(names), dt) for f in nodes]
+        self._plan = _plan(nodes, slot, rng, list(names), dt)
 
     def _sync(self, m: int) -> np.ndarray:
         """Copy the samples that arrived since the last call; the last samples as rows."""
@@ -96,93 +95,63 @@ class PendingBounds:
         """(lo, hi, start): bounds of f at trace indices start .. m-1."""
         if m != self._m:
             rows = self._sync(m)
-            n = len(rows)
-            vals: list[Arrays] = []
-            for step in self._plan:
-                vals.append(step(rows, vals, n))
-            self._vals, self._m = vals, m
-        lo, hi = self._vals[self._slot[f]]
+            nodes = len(self._plan.kind)
+            self._lo, self._hi = np.empty((nodes, len(rows))), np.empty((nodes, len(rows)))
+            K.run(rows, self._plan, self._lo, self._hi)
+            self._m = m
+        i = self._slot[f]
+        lo, hi = self._lo[i], self._hi[i]
         return lo, hi, m - len(lo)
 
 
-Step = Callable[[np.ndarray, list[Arrays], int], Arrays]
-
-
-def _compile(
-    f: Formula,
+def _plan(
+    nodes: Sequence[Formula],
     slot: Mapping[Formula, int],
     rng: Mapping[Formula, Interval],
     names: list[str],
     dt: float,
-) -> Step:
-    """One node of the interval semantics as a closure over its children's slots."""
-    if isinstance(f, Const):
-        c = INF if f.value else -INF
-
-        def const(rows: np.ndarray, vals: list[Arrays], n: int) -> Arrays:
-            v = np.full(n, c)
-            return v, v
-
-        return const
-    if isinstance(f, Pred):
-        terms = [(names.index(name), coef) for name, coef in f.terms]
-        op, threshold = f.op, f.threshold
-
-        def pred(rows: np.ndarray, vals: list[Arrays], n: int) -> Arrays:
-            (k0, c0), *rest = terms
-            acc = rows[:, k0] * c0 if c0 != 1.0 else rows[:, k0]
-            for k, c in rest:
-                acc = acc + (rows[:, k] * c if c != 1.0 else rows[:, k])
-            v = np.asarray(pred_robustness(op, acc, threshold), dtype=float)
-            return v, v
-
-        return pred
-    if isinstance(f, Not):
-        a = slot[f.arg]
-
-        def neg(rows: np.ndarray, vals: list[Arrays], n: int) -> Arrays:
-            lo, hi = vals[a]
-            return -hi, -lo
-
-        return neg
-    if isinstance(f, (And, Or, Implies)):
-        a, b, imp = slot[f.left], slot[f.right], isinstance(f, Implies)
-        agg = np.minimum if isinstance(f, And) else np.maximum
-
-        def binary(rows: np.ndarray, vals: list[Arrays], n: int) -> Arrays:
-            alo, ahi = vals[a]
-            if imp:
-                alo, ahi = -ahi, -alo
-            blo, bhi = vals[b]
-            return agg(alo, blo), agg(ahi, bhi)
-
-        return binary
-    if isinstance(f, (Always, Eventually)):
-        c = slot[f.arg]
-        w0, w1 = window_samples(f.lo, f.hi, dt)
-        r_lo, r_hi = rng[f.arg]
-        is_min = isinstance(f, Always)
-
-        def window(rows: np.ndarray, vals: list[Arrays], n: int) -> Arrays:
-            clo, chi = vals[c]
-            grow = n if w1 is None else min(w1, n)  # the last `grow` indices may still grow
-            if is_min:
-                lo, hi = window_min(clo, w0, w1), window_min(chi, w0, w1)
-                if grow and r_lo < INF:
-                    lo[n - grow :] = np.minimum(lo[n - grow :], r_lo)
-                return lo, hi
-            lo, hi = window_max(clo, w0, w1), window_max(chi, w0, w1)
-            if grow and r_hi > -INF:
-                hi[n - grow :] = np.maximum(hi[n - grow :], r_hi)
-            return lo, hi
-
-        return window
-    lo_s, hi_s = rng[f]  # U: its static range (sound; U runs on the reference operators)
-
-    def static(rows: np.ndarray, vals: list[Arrays], n: int) -> Arrays:
-        return np.full(n, lo_s), np.full(n, hi_s)
-
-    return static
+) -> K.Plan:
+    """The flat plan `pending_kernel.evaluate` runs (its docstring lists the arrays)."""
+    n = len(nodes)
+    kind, arg_a, arg_b = (np.zeros(n, np.int64) for _ in range(3))
+    value_lo, value_hi, threshold = np.zeros(n), np.zeros(n), np.zeros(n)
+    op, w0, w1 = np.zeros(n, np.int64), np.zeros(n, np.int64), np.full(n, -1, np.int64)
+    term_ptr, term_col, term_coef = [0], [], []
+    for i, f in enumerate(nodes):
+        if isinstance(f, Const):
+            kind[i] = K.K_CONST
+            value_lo[i] = value_hi[i] = INF if f.value else -INF
+        elif isinstance(f, Pred):
+            kind[i], threshold[i] = K.K_PRED, f.threshold
+            op[i] = (
+                K.OP_BELOW
+                if f.op in ("<", "<=")
+                else K.OP_ABOVE
+                if f.op in (">", ">=")
+                else K.OP_EQUAL
+            )
+            term_col += [names.index(name) for name, _ in f.terms]
+            term_coef += [float(coef) for _, coef in f.terms]
+        elif isinstance(f, Not):
+            kind[i], arg_a[i] = K.K_NOT, slot[f.arg]
+        elif isinstance(f, (And, Or, Implies)):
+            kind[i] = (
+                K.K_AND if isinstance(f, And) else K.K_OR if isinstance(f, Or) else K.K_IMPLIES
+            )
+            arg_a[i], arg_b[i] = slot[f.left], slot[f.right]
+        elif isinstance(f, (Always, Eventually)):
+            kind[i] = K.K_MIN if isinstance(f, Always) else K.K_MAX
+            arg_a[i] = slot[f.arg]
+            lo_k, hi_k = window_samples(f.lo, f.hi, dt)
+            w0[i], w1[i] = lo_k, -1 if hi_k is None else hi_k
+            value_lo[i], value_hi[i] = rng[f.arg]  # the child's static range
+        else:  # U: its static range (sound; U runs on the reference operators)
+            kind[i] = K.K_STATIC
+            value_lo[i], value_hi[i] = rng[f]
+        term_ptr.append(len(term_col))
+    return K.Plan(kind, arg_a, arg_b, value_lo, value_hi, op, threshold,
+                  np.array(term_ptr, np.int64), np.array(term_col, np.int64),
+                  np.array(term_coef, float), w0, w1)  # fmt: skip
 
 
 def fold_window0(

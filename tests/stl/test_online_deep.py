@@ -137,3 +137,41 @@ def test_unbounded_memory_is_named(text: str, culprit: str) -> None:
     for k in range(2000):
         mon.update({"x": math.sin(k), "y": 1.0, "sidewalk": 1.0, "grass": 0.0})
     assert mon.stored_values() >= 1000  # what the refusal protects against: it grows
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(phi=formulas(4, until=False, lo_max=10, width_max=20, scale=DT), data=st.data())
+def test_compiled_pending_bounds_equal_the_numpy_reference(phi, data) -> None:
+    """The compiled plan's bounds at every node equal the numpy closures' (the code before
+    it, `pending_reference`), for random formulas over random sample suffixes."""
+    from collections import deque
+
+    from agent.stl.pending import PendingBounds
+    from agent.stl.ranges import static_ranges
+    from agent.stl.syntax import subformulas
+
+    from .pending_reference import reference_bounds
+    from .strategies import SIGNALS
+
+    ranges = {"x": (-5.0, 5.0), "y": (-5.0, 5.0), "z": (-5.0, 5.0)}
+    if data.draw(st.booleans()):
+        ranges["y"] = (-math.inf, math.inf)
+    rng = static_ranges(phi, ranges, DT)
+    names = list(SIGNALS)
+    cap = data.draw(st.integers(1, 60))
+    n_total = data.draw(st.integers(1, 120))
+    values = data.draw(st.lists(st.floats(-5, 5, allow_nan=False), min_size=3 * n_total,
+                                max_size=3 * n_total))  # fmt: skip
+    ring: deque[tuple[float, ...]] = deque(maxlen=cap)
+    targets = list(subformulas(phi))
+    pend = PendingBounds(targets, rng, names, ring, DT)
+    for m in range(1, n_total + 1):
+        ring.append(tuple(values[3 * (m - 1) : 3 * m]))
+        if m % data.draw(st.integers(1, 4)) and m != n_total:
+            continue  # asked at some sample counts only: the ring is synced across gaps
+        rows = np.array(list(ring))
+        for f in targets:
+            lo, hi, start = pend.get(f, m)
+            want_lo, want_hi = reference_bounds(f, rng, names, rows, DT)
+            assert start == m - len(rows)
+            assert lo.tolist() == want_lo.tolist() and hi.tolist() == want_hi.tolist(), str(f)

@@ -1,0 +1,147 @@
+"""The pending-bounds evaluation (`pending.PendingBounds`) as one compiled loop (numba) over a
+flat plan of the sub-formulas, instead of a numpy call per node and operation: the arrays
+are a few dozen samples long, so numpy's cost per call was nearly all of a monitor update
+(60-110 us for the paper's nested rules, now a few us).
+
+Plan arrays, one entry per node (children before parents): `kind` (the K_* codes), `arg_a`,
+`arg_b` (child slots), `value_lo`/`value_hi` (a constant's or a static node's bounds; a
+window's child range), `op` (a predicate's robustness form), `threshold`, the predicate's
+terms as compressed rows (`term_ptr` -> `term_col`, `term_coef`), and the window `w0`, `w1`
+(-1: unbounded). Min/max are exact, and a predicate does the same float operations in the
+same order as `offline.pred_robustness`, so the bounds equal the numpy version's.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+
+class Plan(NamedTuple):
+    kind: np.ndarray
+    arg_a: np.ndarray
+    arg_b: np.ndarray
+    value_lo: np.ndarray
+    value_hi: np.ndarray
+    op: np.ndarray
+    threshold: np.ndarray
+    term_ptr: np.ndarray
+    term_col: np.ndarray
+    term_coef: np.ndarray
+    w0: np.ndarray
+    w1: np.ndarray
+
+
+K_CONST, K_PRED, K_NOT, K_AND, K_OR, K_IMPLIES, K_MIN, K_MAX, K_STATIC = range(9)
+OP_BELOW, OP_ABOVE, OP_EQUAL = range(3)  # threshold - v, v - threshold, -|v - threshold|
+
+
+@njit(cache=True)
+def _window(x: np.ndarray, w0: int, w1: int, is_min: bool, dq: np.ndarray, out: np.ndarray) -> None:
+    """out[k] = min (or max) of x[k + w0 .. k + w1] inside the trace, the empty value where
+    none is (w1 < 0: to the end): a monotone queue, O(n) whatever the window."""
+    n = x.size
+    empty = math.inf if is_min else -math.inf
+    for k in range(n):
+        out[k] = empty
+    if w0 >= n:
+        return
+    last = n if w1 < 0 else w1
+    head = tail = 0
+    for k in range(n - w0 - 1, -1, -1):
+        j = k + w0
+        v = x[j]
+        if is_min:
+            while tail > head and x[dq[tail - 1]] >= v:
+                tail -= 1
+        else:
+            while tail > head and x[dq[tail - 1]] <= v:
+                tail -= 1
+        dq[tail] = j
+        tail += 1
+        while dq[head] > k + last:
+            head += 1
+        out[k] = x[dq[head]]
+
+
+@njit(cache=True)
+def evaluate(
+    rows: np.ndarray,
+    kind: np.ndarray,
+    arg_a: np.ndarray,
+    arg_b: np.ndarray,
+    value_lo: np.ndarray,
+    value_hi: np.ndarray,
+    op: np.ndarray,
+    threshold: np.ndarray,
+    term_ptr: np.ndarray,
+    term_col: np.ndarray,
+    term_coef: np.ndarray,
+    w0: np.ndarray,
+    w1: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+) -> None:
+    """Fill lo[i], hi[i] (nodes x n) for every node over the samples `rows` (n x signals)."""
+    n = rows.shape[0]
+    dq = np.empty(max(n, 1), np.int64)
+    for i in range(kind.size):
+        k = kind[i]
+        if k in (K_CONST, K_STATIC):
+            for j in range(n):
+                lo[i, j] = value_lo[i]
+                hi[i, j] = value_hi[i]
+        elif k == K_PRED:
+            t0, t1 = term_ptr[i], term_ptr[i + 1]
+            for j in range(n):
+                c0 = term_coef[t0]
+                acc = rows[j, term_col[t0]] * c0 if c0 != 1.0 else rows[j, term_col[t0]]
+                for t in range(t0 + 1, t1):
+                    c = term_coef[t]
+                    acc = acc + (rows[j, term_col[t]] * c if c != 1.0 else rows[j, term_col[t]])
+                if op[i] == OP_BELOW:
+                    v = threshold[i] - acc
+                elif op[i] == OP_ABOVE:
+                    v = acc - threshold[i]
+                else:
+                    v = -abs(acc - threshold[i])
+                lo[i, j] = v
+                hi[i, j] = v
+        elif k == K_NOT:
+            a = arg_a[i]
+            for j in range(n):
+                lo[i, j] = -hi[a, j]
+                hi[i, j] = -lo[a, j]
+        elif k in (K_AND, K_OR, K_IMPLIES):
+            a, b = arg_a[i], arg_b[i]
+            for j in range(n):
+                alo, ahi = lo[a, j], hi[a, j]
+                if k == K_IMPLIES:
+                    alo, ahi = -ahi, -alo
+                blo, bhi = lo[b, j], hi[b, j]
+                if k == K_AND:
+                    lo[i, j] = min(alo, blo)
+                    hi[i, j] = min(ahi, bhi)
+                else:
+                    lo[i, j] = max(alo, blo)
+                    hi[i, j] = max(ahi, bhi)
+        else:  # K_MIN (G) or K_MAX (F) over the window, the child's range where it may grow
+            a, is_min = arg_a[i], k == K_MIN
+            _window(lo[a], w0[i], w1[i], is_min, dq, lo[i])
+            _window(hi[a], w0[i], w1[i], is_min, dq, hi[i])
+            grow = n if w1[i] < 0 else min(w1[i], n)  # the last `grow` may still grow
+            if is_min and value_lo[i] < math.inf:
+                for j in range(n - grow, n):
+                    lo[i, j] = min(lo[i, j], value_lo[i])
+            elif not is_min and value_hi[i] > -math.inf:
+                for j in range(n - grow, n):
+                    hi[i, j] = max(hi[i, j], value_hi[i])
+
+
+def run(rows: np.ndarray, p: Plan, lo: np.ndarray, hi: np.ndarray) -> None:
+    """`evaluate` with the plan's arrays."""
+    evaluate(rows, p.kind, p.arg_a, p.arg_b, p.value_lo, p.value_hi, p.op, p.threshold,
+             p.term_ptr, p.term_col, p.term_coef, p.w0, p.w1, lo, hi)  # fmt: skip
