@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -23,11 +24,18 @@ class Intrinsics:
     cx_px: float
     cy_px: float
 
-    @property
+    @cached_property
     def K(self) -> np.ndarray:
-        return np.array(
-            [[self.fx_px, 0.0, self.cx_px], [0.0, self.fy_px, self.cy_px], [0.0, 0.0, 1.0]]
+        """The camera matrix (read-only: computed once per intrinsics)."""
+        return _frozen(
+            np.array(
+                [[self.fx_px, 0.0, self.cx_px], [0.0, self.fy_px, self.cy_px], [0.0, 0.0, 1.0]]
+            )
         )
+
+    @cached_property
+    def K_inv(self) -> np.ndarray:
+        return _frozen(np.linalg.inv(self.K))
 
 
 @dataclass(frozen=True)
@@ -50,13 +58,20 @@ class Pose:
         return all(math.isfinite(v) for v in (self.north_m, self.east_m, self.down_m, self.yaw_rad))
 
 
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+@lru_cache(maxsize=16)
 def r_body_cam(mount: Mount) -> np.ndarray:
-    """Columns: the camera's x, y, z axes in body coordinates."""
+    """Columns: the camera's x, y, z axes in body coordinates (read-only, cached: a mount
+    is fixed, and building it cost more than the projection it serves)."""
     th = math.radians(mount.pitch_deg)
     z = np.array([math.cos(th), 0.0, math.sin(th)])
     x = np.array([0.0, 1.0, 0.0])
     y = np.cross(z, x)
-    return np.column_stack([x, y, z])
+    return _frozen(np.column_stack([x, y, z]))
 
 
 def r_ned_body(yaw_rad: float) -> np.ndarray:
@@ -101,7 +116,7 @@ def image_to_ground(intr: Intrinsics, mount: Mount, pose: Pose, uv: np.ndarray) 
     """Ground points (k, 2) north/east seen at pixels uv (k, 2); NaN above the horizon."""
     r_nc, c = camera_in_ned(mount, pose)
     uv1 = np.column_stack([np.asarray(uv, float), np.ones(len(uv))])
-    rays = (np.linalg.inv(intr.K) @ uv1.T).T @ r_nc.T  # directions in NED
+    rays = (intr.K_inv @ uv1.T).T @ r_nc.T  # directions in NED
     with np.errstate(divide="ignore", invalid="ignore"):
         t = -c[2] / rays[:, 2]
     pts = c[None, :2] + rays[:, :2] * t[:, None]
