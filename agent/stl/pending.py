@@ -75,6 +75,7 @@ class PendingBounds:
                     nodes.append(f)
         slot = {f: i for i, f in enumerate(nodes)}
         self._slot = {t: slot[t] for t in targets}
+        self._slot_id = {id(t): slot[t] for t in targets}  # hashing a formula walks it
         self._plan = _plan(nodes, slot, rng, list(names), dt)
 
     def _sync(self, m: int) -> np.ndarray:
@@ -95,11 +96,13 @@ class PendingBounds:
         """(lo, hi, start): bounds of f at trace indices start .. m-1."""
         if m != self._m:
             rows = self._sync(m)
-            nodes = len(self._plan.kind)
+            nodes = self._plan.nodes_i.shape[1]
             self._lo, self._hi = np.empty((nodes, len(rows))), np.empty((nodes, len(rows)))
             K.run(rows, self._plan, self._lo, self._hi)
             self._m = m
-        i = self._slot[f]
+        i = self._slot_id.get(id(f))
+        if i is None:
+            i = self._slot[f]
         lo, hi = self._lo[i], self._hi[i]
         return lo, hi, m - len(lo)
 
@@ -149,9 +152,10 @@ def _plan(
             kind[i] = K.K_STATIC
             value_lo[i], value_hi[i] = rng[f]
         term_ptr.append(len(term_col))
-    return K.Plan(kind, arg_a, arg_b, value_lo, value_hi, op, threshold,
+    return K.Plan(np.stack([kind, arg_a, arg_b, op, w0, w1]),
+                  np.stack([value_lo, value_hi, threshold]),
                   np.array(term_ptr, np.int64), np.array(term_col, np.int64),
-                  np.array(term_coef, float), w0, w1)  # fmt: skip
+                  np.array(term_coef, float))  # fmt: skip
 
 
 def fold_window0(
@@ -180,11 +184,8 @@ def fold_window0(
             p_lo, p_hi = c_lo, c_hi
         s, e = max(first, start) - start, last - start + 1
         if pending is not None and s < e:
-            lo_arr, hi_arr = pending[0][s:e], pending[1][s:e]
-            if is_min:
-                p_lo, p_hi = agg(p_lo, float(lo_arr.min())), agg(p_hi, float(hi_arr.min()))
-            else:
-                p_lo, p_hi = agg(p_lo, float(lo_arr.max())), agg(p_hi, float(hi_arr.max()))
+            lo_e = K.span_extreme(pending[0], s, e, is_min)
+            p_lo, p_hi = agg(p_lo, lo_e), agg(p_hi, K.span_extreme(pending[1], s, e, is_min))
     may_grow = b is None or b >= m
     known = seen or any_pending
     if is_min:

@@ -3,12 +3,13 @@ flat plan of the sub-formulas, instead of a numpy call per node and operation: t
 are a few dozen samples long, so numpy's cost per call was nearly all of a monitor update
 (60-110 us for the paper's nested rules, now a few us).
 
-Plan arrays, one entry per node (children before parents): `kind` (the K_* codes), `arg_a`,
-`arg_b` (child slots), `value_lo`/`value_hi` (a constant's or a static node's bounds; a
-window's child range), `op` (a predicate's robustness form), `threshold`, the predicate's
-terms as compressed rows (`term_ptr` -> `term_col`, `term_coef`), and the window `w0`, `w1`
-(-1: unbounded). Min/max are exact, and a predicate does the same float operations in the
-same order as `offline.pred_robustness`, so the bounds equal the numpy version's.
+Plan arrays, one column per node (children before parents): in `nodes_i`, `kind` (the K_*
+codes), `arg_a`, `arg_b` (child slots), `op` (a predicate's robustness form) and the window
+`w0`, `w1` (-1: unbounded); in `nodes_f`, `value_lo`/`value_hi` (a constant's or a static
+node's bounds; a window's child range) and a predicate's `threshold`; the predicates' terms
+as compressed rows (`term_ptr` -> `term_col`, `term_coef`). Min/max are exact, and a
+predicate does the same float operations in the same order as `offline.pred_robustness`, so
+the bounds equal the numpy version's.
 """
 
 from __future__ import annotations
@@ -21,18 +22,11 @@ from numba import njit
 
 
 class Plan(NamedTuple):
-    kind: np.ndarray
-    arg_a: np.ndarray
-    arg_b: np.ndarray
-    value_lo: np.ndarray
-    value_hi: np.ndarray
-    op: np.ndarray
-    threshold: np.ndarray
+    nodes_i: np.ndarray  # (6, n) int64: kind, arg_a, arg_b, op, w0, w1
+    nodes_f: np.ndarray  # (3, n) float64: value_lo, value_hi, threshold
     term_ptr: np.ndarray
     term_col: np.ndarray
     term_coef: np.ndarray
-    w0: np.ndarray
-    w1: np.ndarray
 
 
 K_CONST, K_PRED, K_NOT, K_AND, K_OR, K_IMPLIES, K_MIN, K_MAX, K_STATIC = range(9)
@@ -70,23 +64,25 @@ def _window(x: np.ndarray, w0: int, w1: int, is_min: bool, dq: np.ndarray, out: 
 @njit(cache=True)
 def evaluate(
     rows: np.ndarray,
-    kind: np.ndarray,
-    arg_a: np.ndarray,
-    arg_b: np.ndarray,
-    value_lo: np.ndarray,
-    value_hi: np.ndarray,
-    op: np.ndarray,
-    threshold: np.ndarray,
+    nodes_i: np.ndarray,
+    nodes_f: np.ndarray,
     term_ptr: np.ndarray,
     term_col: np.ndarray,
     term_coef: np.ndarray,
-    w0: np.ndarray,
-    w1: np.ndarray,
     lo: np.ndarray,
     hi: np.ndarray,
 ) -> None:
     """Fill lo[i], hi[i] (nodes x n) for every node over the samples `rows` (n x signals)."""
     n = rows.shape[0]
+    kind, arg_a, arg_b, op, w0, w1 = (
+        nodes_i[0],
+        nodes_i[1],
+        nodes_i[2],
+        nodes_i[3],
+        nodes_i[4],
+        nodes_i[5],
+    )
+    value_lo, value_hi, threshold = nodes_f[0], nodes_f[1], nodes_f[2]
     dq = np.empty(max(n, 1), np.int64)
     for i in range(kind.size):
         k = kind[i]
@@ -143,5 +139,14 @@ def evaluate(
 
 def run(rows: np.ndarray, p: Plan, lo: np.ndarray, hi: np.ndarray) -> None:
     """`evaluate` with the plan's arrays."""
-    evaluate(rows, p.kind, p.arg_a, p.arg_b, p.value_lo, p.value_hi, p.op, p.threshold,
-             p.term_ptr, p.term_col, p.term_coef, p.w0, p.w1, lo, hi)  # fmt: skip
+    evaluate(rows, p.nodes_i, p.nodes_f, p.term_ptr, p.term_col, p.term_coef, lo, hi)
+
+
+@njit(cache=True)
+def span_extreme(a: np.ndarray, s: int, e: int, is_min: bool) -> float:
+    """min (or max) of a[s:e], e > s: numpy's `.min()` cost more per call than these
+    short spans."""
+    v = a[s]
+    for k in range(s + 1, e):
+        v = min(v, a[k]) if is_min else max(v, a[k])
+    return v
