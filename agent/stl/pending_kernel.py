@@ -43,7 +43,14 @@ def _window(x: np.ndarray, w0: int, w1: int, is_min: bool, dq: np.ndarray, out: 
         out[k] = empty
     if w0 >= n:
         return
-    last = n if w1 < 0 else w1
+    if w1 < 0 or w1 >= n - 1:  # every window reaches the end: a running suffix min/max
+        acc = empty
+        for k in range(n - w0 - 1, -1, -1):
+            v = x[k + w0]
+            acc = (v if v < acc else acc) if is_min else (v if v > acc else acc)
+            out[k] = acc
+        return
+    last = w1
     head = tail = 0
     for k in range(n - w0 - 1, -1, -1):
         j = k + w0
@@ -91,21 +98,23 @@ def evaluate(
                 lo[i, j] = value_lo[i]
                 hi[i, j] = value_hi[i]
         elif k == K_PRED:
-            t0, t1 = term_ptr[i], term_ptr[i + 1]
+            t0, t1, th, o = term_ptr[i], term_ptr[i + 1], threshold[i], op[i]
+            col, c0 = term_col[t0], term_coef[t0]
+            v = lo[i]
+            for j in range(n):  # the first term
+                v[j] = rows[j, col] * c0 if c0 != 1.0 else rows[j, col]
+            for t in range(t0 + 1, t1):
+                col, c = term_col[t], term_coef[t]
+                for j in range(n):
+                    v[j] = v[j] + (rows[j, col] * c if c != 1.0 else rows[j, col])
             for j in range(n):
-                c0 = term_coef[t0]
-                acc = rows[j, term_col[t0]] * c0 if c0 != 1.0 else rows[j, term_col[t0]]
-                for t in range(t0 + 1, t1):
-                    c = term_coef[t]
-                    acc = acc + (rows[j, term_col[t]] * c if c != 1.0 else rows[j, term_col[t]])
-                if op[i] == OP_BELOW:
-                    v = threshold[i] - acc
-                elif op[i] == OP_ABOVE:
-                    v = acc - threshold[i]
+                if o == OP_BELOW:
+                    v[j] = th - v[j]
+                elif o == OP_ABOVE:
+                    v[j] = v[j] - th
                 else:
-                    v = -abs(acc - threshold[i])
-                lo[i, j] = v
-                hi[i, j] = v
+                    v[j] = -abs(v[j] - th)
+                hi[i, j] = v[j]
         elif k == K_NOT:
             a = arg_a[i]
             for j in range(n):
