@@ -86,8 +86,12 @@ def project_frame(
     M = ground_to_image(intr, mount, pose) @ G  # window cell (col, row) -> image pixel
     out = np.empty((h, w, n), np.float32)
     flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
-    for k in range(0, n, 4):  # OpenCV warps up to 4 channels at once
-        chunk = np.ascontiguousarray(probs[:, :, k : k + 4])
+    # OpenCV warps up to 4 channels at once (with more it interpolates differently): split
+    # into chunks of 4 in one mixChannels pass (numpy's strided copies took 4x as long)
+    chunks = [np.empty((*probs.shape[:2], min(4, n - k)), np.float32) for k in range(0, n, 4)]
+    src = np.ascontiguousarray(probs)  # a no-op for the segmenters' own output
+    cv2.mixChannels([src], chunks, [c for k in range(n) for c in (k, k)])
+    for k, chunk in zip(range(0, n, 4), chunks, strict=True):
         warped = cv2.warpPerspective(
             chunk, M, (w, h), flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=0
         )

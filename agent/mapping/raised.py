@@ -10,6 +10,7 @@ import dataclasses
 
 import cv2
 import numpy as np
+from numba import njit
 
 from .camera_model import Intrinsics, Mount, Pose, ground_to_image, image_to_ground
 from .grid import GridSpec, Window
@@ -137,29 +138,49 @@ def hidden_behind(
     of the label that ends lowest in the image below them, where the obstacle meets the
     ground). Projected onto the ground they would put the obstacle's top, and its shadow,
     metres behind it; what they show is the obstacle, what is on the ground there is hidden."""
-    mask = prob >= PRESENT
-    h, w = mask.shape
-    if not mask.any():
-        return np.zeros_like(mask)
-    below = np.zeros_like(mask)
-    below[:-1] = mask[1:]
-    bottom = mask & ~below  # the lowest pixel of each run in its column
-    rows = np.arange(h)[:, None]
-    idx = np.where(bottom, rows, h)
-    nearest = np.minimum.accumulate(idx[::-1], axis=0)[::-1]  # the run's bottom row
-    nearest = np.minimum(nearest, h - 1)
-    vv, uu = np.nonzero(mask)  # only the blob's pixels and their runs' bottoms matter
+    out = np.zeros(prob.shape, bool)
+    vv, uu, bottom = _blob_runs(prob, PRESENT)  # only the blob's pixels and their runs' bottoms
+    if not len(vv):
+        return out
     if ground_ne is None:
         # both ends of each distance are blob pixels: project just those (a whole frame
         # was 9 ms of the 28 this took per frame and label on 2 cores)
         pix = np.column_stack([uu, vv]).astype(np.float64)
-        base_pix = np.column_stack([uu, nearest[vv, uu]]).astype(np.float64)
+        base_pix = np.column_stack([uu, bottom]).astype(np.float64)
         pts = image_to_ground(intr, mount, pose, np.concatenate([pix, base_pix]))
         here, base = pts[: len(vv)], pts[len(vv) :]
     else:
-        here, base = ground_ne[vv, uu], ground_ne[nearest[vv, uu], uu]
+        here, base = ground_ne[vv, uu], ground_ne[bottom, uu]
     d = here - base
     dist = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
-    out = np.zeros_like(mask)
     out[vv, uu] = ~(dist <= depth_m)
     return out
+
+
+@njit(cache=True)
+def _blob_runs(prob: np.ndarray, present: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Row-major (as np.nonzero) rows, columns and run-bottom rows of the pixels with
+    `prob` >= `present`: each pixel's run is the label's vertical run through it in its
+    column, and its bottom the run's lowest pixel (one pass; the numpy form was a reversed
+    cumulative minimum over the whole frame)."""
+    h, w = prob.shape
+    bottom = np.full((h, w), -1, np.int64)
+    count = 0
+    for u in range(w):
+        b = -1
+        for v in range(h - 1, -1, -1):
+            if prob[v, u] >= present:
+                if b < 0:
+                    b = v
+                bottom[v, u] = b
+                count += 1
+            else:
+                b = -1
+    vv, uu, bv = np.empty(count, np.int64), np.empty(count, np.int64), np.empty(count, np.int64)
+    k = 0
+    for v in range(h):
+        for u in range(w):
+            if bottom[v, u] >= 0:
+                vv[k], uu[k], bv[k] = v, u, bottom[v, u]
+                k += 1
+    return vv, uu, bv

@@ -31,9 +31,10 @@ PSEUDO_COUNT = 1.0
 
 
 def colour_cells(frame_bgr: np.ndarray) -> np.ndarray:
-    """(H, W) index of each pixel's HSV cell (the segmenter's table index)."""
+    """(H, W) index of each pixel's HSV cell (the segmenter's table index; uint16, as the
+    32^3 cells fit and the narrower arrays halve the time)."""
     hsv = np.asarray(cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2HSV_FULL), np.uint8)
-    q = np.right_shift(hsv, 3).astype(np.intp)
+    q = np.right_shift(hsv, 3).astype(np.uint16)
     out: np.ndarray = (q[..., 0] << 10) | (q[..., 1] << 5) | q[..., 2]
     return out
 
