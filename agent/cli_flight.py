@@ -239,6 +239,14 @@ def evaluate(
         str | None,
         typer.Option(help="simulated vehicle: 'lag' or 'px4_fit'; default: the scenario's"),
     ] = None,
+    figures: Annotated[
+        bool,
+        typer.Option(
+            "--figures/--no-figures",
+            help="each trial's report figures (--no-figures: summary and report.md only, "
+            "about a fifth faster; --replay draws them)",
+        ),
+    ] = True,
 ) -> None:
     """Lockstep trials across seeds, configurations and fault sets; the comparison tables."""
     from .evaluation.campaign import (
@@ -272,7 +280,7 @@ def evaluate(
     out.mkdir(parents=True, exist_ok=True)
     if replay is not None:
         raise typer.Exit(_replay(plan_trials(scenario, [replay], configs, out, sets, vehicle), out))
-    trials = plan_trials(scenario, seed_list, configs, out, sets, vehicle)
+    trials = plan_trials(scenario, seed_list, configs, out, sets, vehicle, figures)
     results = run_campaign(trials, workers=workers, dask_address=dask)
     agg = aggregate_results(results)
     if sets is not None:

@@ -36,6 +36,7 @@ class Trial:
     faults: tuple[tuple[tuple[str, Any], ...], ...] = ()  # added to the scenario's own
     fault_set: str = ""
     vehicle: str | None = None  # the simulated vehicle, when not the scenario's
+    figures: bool = True  # each trial's three report figures (a fifth of a trial's time)
 
     @property
     def dir(self) -> Path:
@@ -115,7 +116,7 @@ def run_trial(trial: Trial) -> dict[str, Any]:
     d.mkdir(parents=True, exist_ok=True)
     wall0 = time.perf_counter()
     run = fly_lockstep(sc, cfg, rules, seed=trial.seed, record_dir=d, charge_compute=False)
-    summ = write_report(load_record(d), rules)
+    summ = write_report(load_record(d), rules, figures=trial.figures)
     summ.update(
         label=trial.label,
         seed=trial.seed,
@@ -138,6 +139,7 @@ def plan_trials(
     out: Path,
     fault_sets: dict[str, list[dict[str, Any]]] | None = None,
     vehicle: str | None = None,
+    figures: bool = True,
 ) -> list[Trial]:
     """Trials over configurations x seeds (x fault sets: label `config/fault-set`)."""
     labels = [Path(c).stem for c in configs]
@@ -154,6 +156,7 @@ def plan_trials(
             tuple(tuple(sorted(f.items())) for f in faults),
             name,
             vehicle,
+            figures,
         )
         for c, lab in zip(configs, labels, strict=True)
         for name, faults in sets.items()

@@ -447,8 +447,11 @@ def markdown(rec: Record, metrics: RunMetrics, figures: list[Path]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_report(rec: Record, rules: RuleSet, out: Path | None = None) -> dict[str, Any]:
-    """Write summary.json, report.md and the figures next to the record (or into `out`)."""
+def write_report(
+    rec: Record, rules: RuleSet, out: Path | None = None, figures: bool = True
+) -> dict[str, Any]:
+    """Write summary.json, report.md and (unless `figures` is False: campaigns may skip them)
+    the figures next to the record (or into `out`)."""
     wall0 = time.perf_counter()
     out = out or rec.path
     out.mkdir(parents=True, exist_ok=True)
@@ -460,7 +463,7 @@ def write_report(rec: Record, rules: RuleSet, out: Path | None = None) -> dict[s
     metrics = flight_metrics(rec.samples, rec.events, rec.dt, rules, SIGNALS, t0, cmap)  # type: ignore[arg-type]
     summ = summary(rec, metrics)
     figs: list[Path] = []
-    if len(rec) > 2:
+    if figures and len(rec) > 2:
         figs = [
             plot_trajectory(rec, metrics, out, rules),
             plot_robustness(rec, metrics, rules, out),

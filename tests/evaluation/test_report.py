@@ -82,3 +82,22 @@ def test_summary_and_report_use_one_time_base_and_rounded_numbers(flown: Path) -
     text = json.dumps(summ)
     assert "9999" not in text
     assert all(round(x, 4) == x for x in floats(summ))
+
+
+def test_a_campaign_may_skip_the_figures_and_keep_the_same_summary(
+    flown: Path, tmp_path: Path
+) -> None:
+    """`safenav eval --no-figures`: the trial's summary and report text as with figures,
+    no PNG files and no figure links in report.md."""
+    rec = load_record(flown)
+    with_figs, without = tmp_path / "with", tmp_path / "without"
+    a = write_report(rec, RULES, with_figs)
+    b = write_report(rec, RULES, without, figures=False)
+    assert sorted(p.name for p in with_figs.glob("*.png")) == [
+        "limits.png",
+        "robustness.png",
+        "trajectory.png",
+    ]
+    assert not list(without.glob("*.png")) and ".png" not in (without / "report.md").read_text()
+    a.pop("report_s"), b.pop("report_s")
+    assert a == b
