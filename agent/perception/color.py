@@ -34,12 +34,11 @@ class ColorSegmenter:
             if open_px > 1
             else None
         )
-        self._luts: dict[tuple[str, ...], np.ndarray] = {}
-        self._cell_luts: dict[tuple[str, ...], np.ndarray] = {}
+        self._luts: dict[tuple[str, ...], np.ndarray] = {}  # by label set: (BINS**3, n)
 
     def _lut(self, labels: tuple[str, ...]) -> np.ndarray:
-        if labels in self._luts:
-            return self._luts[labels]
+        """(n, BINS**3) probabilities of `labels` per HSV cell (built anew: `_lut_by_cell`
+        keeps the table the segmenter looks up)."""
         if self.histogram is not None:
             missing = [lab for lab in labels if lab not in self.histogram.labels]
             if missing:
@@ -48,16 +47,15 @@ class ColorSegmenter:
             # the palette's ellipses as the prior: where the fitting frames never showed a
             # colour (a stop sign in a brighter sun than any fitted), the ellipses decide
             prior = self._ellipses(labels) if all(lab in self.palette for lab in labels) else None
-            self._luts[labels] = self.histogram.lut(labels, prior)
-            return self._luts[labels]
-        self._luts[labels] = self._ellipses(labels)
-        return self._luts[labels]
+            return self.histogram.lut(labels, prior)
+        return self._ellipses(labels)
 
     def _lut_by_cell(self, labels: tuple[str, ...]) -> np.ndarray:
-        """(BINS**3, n): `_lut` with a cell's labels side by side (one row per lookup)."""
-        if labels not in self._cell_luts:
-            self._cell_luts[labels] = np.ascontiguousarray(self._lut(labels).T)
-        return self._cell_luts[labels]
+        """(BINS**3, n): `_lut` with a cell's labels side by side (one row per lookup),
+        built once per label set."""
+        if labels not in self._luts:
+            self._luts[labels] = np.ascontiguousarray(self._lut(labels).T)
+        return self._luts[labels]
 
     def _ellipses(self, labels: tuple[str, ...]) -> np.ndarray:
         """(n, BINS**3) probabilities from each label's palette colour and spread."""

@@ -202,3 +202,33 @@ def test_disturbance_compensation_lets_a_stop_be_a_stop() -> None:
     assert drift.min() > 0.2 / 3.6
     speeds, _ = _fly_in_wind((0.0, 0.0), compensate=True)
     assert speeds.max() < 0.2 / 3.6
+
+
+def test_the_setpoint_guard_finds_the_obstacle_on_the_map_and_stops_the_closing_motion() -> None:
+    """`assurance.ClearanceGuard` on a real cost map: 1.075 m from a tree under a 1 m buffer
+    the northward command is removed, the eastward kept; 4 m away it is left alone (its
+    first lookup, `CostMap.dist_o_point`, decides which)."""
+    from agent.assurance import ClearanceGuard
+    from agent.mapping.costmap import CostParams, build_costmap
+    from agent.mapping.grid import GridSpec
+    from agent.mapping.semantic import SemanticGrid
+    from agent.rules import load_rules
+
+    labels = ("grass", "sidewalk", "tree", "water", "stop_sign")
+    rules = load_rules("config/rules.yaml")
+    spec = GridSpec(origin_n_m=0.0, origin_e_m=0.0, resolution_m=0.25, rows=80, cols=80)
+    truth = np.zeros(spec.shape, int)
+    truth[40:, :] = labels.index("tree")  # a wall of tree from north 10 m on
+    g = SemanticGrid(spec, labels)
+    g.set_truth(truth)
+    params = CostParams.from_mode(rules.modes["normal"], labels, rules.obstacle_labels, 2.0)
+    guard = ClearanceGuard(build_costmap(spec, g.probs, g.known, params), 1.0)
+    sp = VelocitySetpoint(1.0, 0.5, 0.0, 0.0)
+
+    def at(north_m: float) -> Estimate:
+        return Estimate(0.0, (north_m, 10.0, -3.0), (0.0, 0.0, 0.0), np.eye(6))
+
+    assert guard.cmap.dist_o_point(9.05, 10.0) == pytest.approx(1.075)  # cell centre to centre
+    near = guard(at(9.05), sp)
+    assert abs(near.north_m_s) < 0.05 and near.east_m_s == pytest.approx(0.5)
+    assert guard(at(6.0), sp) == sp and guard.events == 1
