@@ -28,7 +28,7 @@ from .mission import RulePredicted, RuleViolated
 from .planning.route import HiddenSigns, Route, out_of_buffer
 from .planning.screening import commit_problems, judge
 from .rules import ModeRules
-from .signals import OPTIMISTIC, MapView, held_labels, signals_along
+from .signals import MapView, held_labels, params_for, signals_along
 from .stl import OnlineMonitor, Verdict
 
 log = get_logger("assurance")
@@ -110,7 +110,12 @@ def rescreen(
 ) -> str | None:
     """Why the rest of `route` from `t_rel_s` is no longer safe on the belief (None: it is).
 
-    Pure: `view` and `cmap` are snapshots; stop signs are matched by position."""
+    Pure: `view` and `cmap` are snapshots; stop signs are matched by position. A route
+    screened without the history (`Route.history_lost`) is re-screened without it too: with
+    it, the lost obligation failed every re-screening, and a PX4 flight hovered 25 s on the
+    sidewalk re-planning the same route (R3 broken by the whole hover)."""
+    if route.history_lost:
+        history = None
     traj = route.trajectory
     k = int(np.searchsorted(traj.t_s, t_rel_s))
     if k >= len(traj.t_s) - 2:
@@ -133,7 +138,7 @@ def rescreen(
         vel_ne_m_s=traj.vel_ne_m_s[k:],
         stops=(),
     )
-    sig = signals_along(rest, hidden, OPTIMISTIC)
+    sig = signals_along(rest, hidden, params_for(mode.stopped_kph, optimistic=True))
     if route.escape:
         sig = out_of_buffer(sig, mode.clearance_m)
     dt = float(traj.t_s[1] - traj.t_s[0]) if len(traj.t_s) > 1 else 0.1

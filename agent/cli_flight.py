@@ -26,14 +26,30 @@ def _goal(text: str | None) -> tuple[float, float] | None:
     return (n, e)
 
 
-def _load(config: Path) -> tuple[AgentConfig, RuleSet]:
+def _load(config: Path, rules_file: Path | None = None) -> tuple[AgentConfig, RuleSet]:
+    """The agent config and its rules (or the rules file `rules_file`); exit 2 if invalid."""
     try:
         cfg = load_config(config)
-        rules = load_rules(cfg.rules_file)
+        rules = load_rules(rules_file or cfg.rules_file)
     except (ConfigError, RulesError) as e:
         typer.echo(f"error: {e}", err=True)
         raise typer.Exit(2) from None
     return cfg, rules
+
+
+def _px4_rules(cfg: AgentConfig, rules: RuleSet) -> RuleSet:
+    """The config's rules as flown on PX4 SIH: their `-px4-sih` variant where one exists
+    (`sitl.px4_sih.px4_rules_file`)."""
+    from sitl.px4_sih import px4_rules_file
+
+    path = px4_rules_file(cfg.rules_file)
+    if path == cfg.rules_file:
+        return rules
+    try:
+        return load_rules(path)
+    except RulesError as e:
+        typer.echo(f"error: {e}", err=True)
+        raise typer.Exit(2) from None
 
 
 def run(
@@ -129,6 +145,14 @@ def sim(
             "the scenario's"
         ),
     ] = None,
+    rules_file: Annotated[
+        Path | None,
+        typer.Option(
+            "--rules",
+            help="rules file; default: the config's, or with --px4 or the px4_fit vehicle "
+            "its PX4 SIH variant beside it (rules-px4-sih.yaml) where one exists",
+        ),
+    ] = None,
 ) -> None:
     """Fly the full agent through a simulated scenario; write the record and the report.
 
@@ -145,7 +169,7 @@ def sim(
     from .logs import configure_logging
     from .yamlio import write_yaml
 
-    cfg, rules = _load(config)
+    cfg, rules = _load(config, rules_file)
     configure_logging(cfg.logging.level, cfg.logging.json_output)
     try:
         sc = load_scenario(scenario_path(scenario))
@@ -158,6 +182,8 @@ def sim(
     _check_vehicle(vehicle)
     if vehicle is not None:
         sc = sc.model_copy(update={"vehicle": vehicle})
+    if rules_file is None and (px4 is not None or sc.vehicle == "px4_fit"):
+        rules = _px4_rules(cfg, rules)
     flown = rec / "scenario.yaml"  # the scenario as flown: `--scenario` of a replay
     write_yaml(flown, sc.model_dump(mode="json"))
     if px4 is not None:
@@ -196,17 +222,28 @@ def report(
     record: Annotated[Path, typer.Argument(help="flight record folder")],
     out: Annotated[Path | None, typer.Option(help="write here instead of the record")] = None,
     config: Annotated[Path, typer.Option(help="agent config (for the rules)")] = DEFAULT_CONFIG,
+    rules_file: Annotated[
+        Path | None,
+        typer.Option(
+            "--rules",
+            help="judge by this rules file; default: the one the record was flown with, "
+            "where it still exists, else the config's",
+        ),
+    ] = None,
 ) -> None:
     """Metrics, summary.json, report.md and figures for a flight record."""
     from .evaluation import RecordError, load_record
     from .evaluation.report import write_report
 
-    _, rules = _load(config)
     try:
         rec = load_record(record)
     except RecordError as e:
         typer.echo(f"error: {e}", err=True)
         raise typer.Exit(2) from None
+    flown_with = rec.meta.get("rules_file")
+    if rules_file is None and isinstance(flown_with, str) and Path(flown_with).is_file():
+        rules_file = Path(flown_with)
+    _, rules = _load(config, rules_file)
     summ = write_report(rec, rules, out)
     typer.echo(json.dumps(_brief(summ), indent=2))
 

@@ -44,7 +44,7 @@ from .planning.tree_planner import TreePlanner
 from .record_sink import RecordSink
 from .rules import RuleSet
 from .signals import SIGNAL_NAMES as SIGNALS
-from .signals import MapView, SignalDeriver
+from .signals import MapView, SignalDeriver, params_for
 from .stl import Always
 from .stl.syntax import horizon_samples
 from .world_model import WorldModel, plan_margin_m
@@ -184,13 +184,14 @@ class Flight:
         self.pilot.on_route_end = self._route_end
         self.pilot.on_px4_took = lambda mode, why: post(M.PX4TookControl(mode, why))
         self.pilot.on_landed = lambda detail: post(M.Landed(detail))
-        self.deriver = SignalDeriver(self.world.view)
+        self.sig_params = params_for(rules.modes[NORMAL].stopped_kph)
+        self.deriver = SignalDeriver(self.world.view, self.sig_params)
         self.signals: dict[str, float] = {}  # the belief's STL signals at the last monitor step
         self.stop_served_t = -math.inf  # when the vehicle last stopped at a sign (served it)
         # the belief's signals over the last rule horizon: obligations in progress (4 s on
         # the sidewalk already) are screened with each new route as their continuation
         self.history: deque[dict[str, float]] = deque(maxlen=_history_len(rules, self.p))
-        self.true_deriver = SignalDeriver(truth) if truth is not None else None
+        self.true_deriver = SignalDeriver(truth, self.sig_params) if truth is not None else None
         self.mode_name = NORMAL  # whose rules are monitored (the new mode's once they can be met)
         self._deferred: str | None = None
         self.monitors: RuleMonitors | None = None

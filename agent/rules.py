@@ -3,11 +3,13 @@
 The file format is documented in config/rules.yaml and the README. Loading validates the
 structure (pydantic), then the meaning: declared signals with units that match their names,
 known labels, non-negative costs, defined modes, parsable formulas, unique ids. Every problem
-is a `RulesError` naming the file, the line and the field.
+is a `RulesError` naming the file, the line and the field. A file may change another one
+(`extends:`, `agent.rules_overlay`); errors then name the file each part was written in.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import math
 import re
@@ -17,11 +19,12 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from .rules_overlay import Origins, read_document
 from .stl import Const, Formula, Pred, STLSyntaxError, parse, signals_of, unbounded_memory
 from .stl.parser import resolve_definitions
 from .stl.syntax import subformulas
 from .stl.tighten import tighten
-from .yamlio import FileError, Loc, Marks, field_name, from_validation, load_yaml
+from .yamlio import FileError, Loc, first_validation_error
 
 REQUIRED_MODES = ("normal", "low_battery")
 UNITS = ("km/h", "m", "m/s", "s", "deg", "percent", "V", "probability")
@@ -36,6 +39,8 @@ SUFFIX_UNITS = (
     ("_s", "s"),
 )
 _PARAM = re.compile(r"\{([A-Za-z_][A-Za-z0-9_]*)\}")
+# "stopped" where a rules file does not define it (a measured speed is never exactly zero)
+DEFAULT_STOPPED_KPH = 0.2
 
 
 class RulesError(FileError):
@@ -126,6 +131,8 @@ class ModeRules:
     base_cost_per_m: float
     speed_limit_kph: float
     clearance_m: float
+    # the `stopped` definition's speed (the stop-sign signals use it: `agent.signals`)
+    stopped_kph: float = DEFAULT_STOPPED_KPH
 
     def spec(self, rule_id: str) -> Spec:
         for s in (*self.specs, *self.soft):
@@ -141,6 +148,8 @@ class RuleSet:
     labels: dict[str, LabelDecl]
     modes: dict[str, ModeRules]
     rules: tuple[RuleDecl, ...]
+    definitions: dict[str, str] = field(default_factory=dict)  # as written, e.g. stopped
+    sources: tuple[str, ...] = ()  # the files read: this one, then what it extends
 
     @property
     def signal_ranges(self) -> dict[str, tuple[float, float]]:
@@ -158,29 +167,34 @@ class RuleSet:
 
 
 def load_rules(path: str | Path) -> RuleSet:
-    """Load and validate a rules file (raises RulesError)."""
-    data, marks = load_yaml(path, RulesError)
+    """Load and validate a rules file, with the files it extends (raises RulesError)."""
+    data, origins, sources = read_document(path, RulesError)
     if not isinstance(data, dict):
         raise RulesError(
             path,
-            marks.line(()),
+            origins.marks.line(()),
             "",
             "the file must be a mapping with keys "
-            "version, signals, labels, definitions, modes, rules",
+            "version, signals, labels, definitions, modes, rules (and optionally extends)",
         )
     try:
         raw = RulesFile.model_validate(data)
     except ValidationError as e:
-        raise from_validation(e, path, marks, RulesError) from None
-    return _Checker(raw, str(path), marks).build()
+        loc, msg = first_validation_error(e)
+        raise origins.error(RulesError, loc, msg) from None
+    return _Checker(raw, str(path), origins, sources).build()
 
 
 class _Checker:
-    def __init__(self, raw: RulesFile, path: str, marks: Marks) -> None:
-        self.raw, self.path, self.marks = raw, path, marks
+    def __init__(
+        self, raw: RulesFile, path: str, origins: Origins, sources: tuple[str, ...]
+    ) -> None:
+        self.raw, self.path, self.origins, self.sources = raw, path, origins, sources
 
     def fail(self, loc: Loc, message: str) -> RulesError:
-        return RulesError(self.path, self.marks.line(loc), field_name(loc), message)
+        err = self.origins.error(RulesError, loc, message)
+        assert isinstance(err, RulesError)
+        return err
 
     def build(self) -> RuleSet:
         raw = self.raw
@@ -195,8 +209,19 @@ class _Checker:
                     f"duplicate rule id '{rule.id}' (first used by rules[{seen[rule.id]}])",
                 )
             seen[rule.id] = i
-        modes = {m: self._mode(m, defs) for m in raw.modes}
-        return RuleSet(self.path, dict(raw.signals), dict(raw.labels), modes, tuple(raw.rules))
+        stopped = self._stopped_kph(defs)
+        modes = {
+            m: dataclasses.replace(self._mode(m, defs), stopped_kph=stopped) for m in raw.modes
+        }
+        return RuleSet(
+            self.path,
+            dict(raw.signals),
+            dict(raw.labels),
+            modes,
+            tuple(raw.rules),
+            dict(raw.definitions),
+            self.sources,
+        )
 
     def _check_signals(self) -> None:
         for name, s in self.raw.signals.items():
@@ -255,6 +280,25 @@ class _Checker:
             self._check_signal_names(("definitions", n), f, defs[n])
             self._check_units(("definitions", n), f, defs[n])
         return resolved
+
+    def _stopped_kph(self, defs: dict[str, Formula]) -> float:
+        """The speed under which `at_stop` counts the vehicle as stopped at a sign: the
+        `stopped` definition's, which must then read `speed_kph < X`."""
+        f = defs.get("stopped")
+        if f is None:
+            return DEFAULT_STOPPED_KPH
+        if (
+            isinstance(f, Pred)
+            and f.terms == (("speed_kph", 1.0),)
+            and f.op in ("<", "<=")
+            and f.threshold > 0
+        ):
+            return float(f.threshold)
+        raise self.fail(
+            ("definitions", "stopped"),
+            f"'{self.raw.definitions['stopped']}': `stopped` must read `speed_kph < X` with X "
+            "> 0 (the stop-sign signal at_stop counts the vehicle as stopped under that speed)",
+        )
 
     def _check_signal_names(self, loc: Loc, f: Formula, text: str = "") -> None:
         for s in sorted(signals_of(f)):

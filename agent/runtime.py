@@ -175,6 +175,8 @@ class Agent:
         rules = self.rules
         header = {
             "rules_file": str(rules.path),
+            "rules_sources": list(rules.sources),  # the file, then the files it extends
+            "definitions": dict(rules.definitions),
             "goal_ne_m": goal,
             "vehicle_id": self.cfg.vehicle.vehicle_id,
             "rules": {

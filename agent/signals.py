@@ -47,13 +47,22 @@ class SignalParams:
     labels: tuple[str, ...] = ("sidewalk", "grass")  # label signals to derive
     approach_m: float = 3.0
     at_stop_m: float = 1.0
-    stopped_kph: float = 0.2  # as the rules file's `stopped` definition
+    stopped_kph: float = 0.2  # the rules file's `stopped` (`ModeRules.stopped_kph`)
+    # under this speed the heading means nothing: a sign beside or behind a vehicle that
+    # has (nearly) stopped still counts as ahead
+    turning_kph: float = 1.0
     # an unseen cell reads as the last seen label along the trace (False: as the map's
     # prior, i.e. as nothing in particular: the optimistic reading)
     hold_unseen: bool = True
 
 
 OPTIMISTIC = SignalParams(hold_unseen=False)
+
+
+def params_for(stopped_kph: float, optimistic: bool = False) -> SignalParams:
+    """The signal settings of a rules file's modes (`ModeRules.stopped_kph`); `optimistic`:
+    unseen cells read as the map's prior (planning's reading)."""
+    return SignalParams(stopped_kph=stopped_kph, hold_unseen=not optimistic)
 
 
 class SignalDeriver:
@@ -93,7 +102,7 @@ class SignalDeriver:
                 continue
             d = math.hypot(sn - north_m, se - east_m)
             ahead = (sn - north_m) * north_m_s + (se - east_m) * east_m_s >= 0
-            if d <= self.p.approach_m and (ahead or speed_kph < self.p.stopped_kph * 5):
+            if d <= self.p.approach_m and (ahead or speed_kph < self.p.turning_kph):
                 stop_obs = 1.0
             if d <= self.p.at_stop_m and speed_kph < self.p.stopped_kph:
                 at_stop = 1.0
@@ -163,7 +172,7 @@ def _stop_signals(
                 continue
             dk = float(d[k, q])
             ahead = (sn - pos[k, 0]) * vel[k, 0] + (se - pos[k, 1]) * vel[k, 1] >= 0
-            if dk <= p.approach_m and (ahead or speed_kph[k] < p.stopped_kph * 5):
+            if dk <= p.approach_m and (ahead or speed_kph[k] < p.turning_kph):
                 stop_obs[k] = 1.0
             if dk <= p.at_stop_m and speed_kph[k] < p.stopped_kph:
                 at_stop[k] = 1.0

@@ -110,6 +110,12 @@ def from_validation(
     e: ValidationError, path: str | Path, marks: Marks, error: type[FileError] = FileError
 ) -> FileError:
     """The first pydantic error as a FileError with its line; the rest are counted."""
+    loc, msg = first_validation_error(e)
+    return error(path, marks.line(loc), field_name(loc), msg)
+
+
+def first_validation_error(e: ValidationError) -> tuple[Loc, str]:
+    """The most useful of pydantic's errors (where, what), the rest counted in the text."""
     # a misspelt key shows up as "unknown" plus "missing": the unknown one is the useful one
     errs = sorted(e.errors(), key=lambda x: x["type"] != "extra_forbidden")
     first = errs[0]
@@ -117,7 +123,7 @@ def from_validation(
     msg = _describe(first)
     if len(errs) > 1:
         msg += f" (and {len(errs) - 1} more error{'s' if len(errs) > 2 else ''})"
-    return error(path, marks.line(loc), field_name(loc), msg)
+    return loc, msg
 
 
 def _describe(err: Any) -> str:

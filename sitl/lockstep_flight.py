@@ -29,7 +29,7 @@ from agent.planning.screening import ScreeningResult
 from agent.planning.trajectory import parameterise
 from agent.rules import RuleSet
 from agent.service import make_segmenter
-from agent.signals import SignalDeriver
+from agent.signals import SignalDeriver, params_for
 from agent.stl import robustness
 from agent.world_model import WorldModel
 
@@ -138,7 +138,7 @@ def executed_robustness(
     if len(pos) < 3:
         return {}
     vel = np.gradient(pos, dt_s, axis=0)
-    deriver = SignalDeriver(TruthView(scene))
+    deriver = SignalDeriver(TruthView(scene), params_for(rules.modes[mode_name].stopped_kph))
     rows = [
         deriver.step(float(p[0]), float(p[1]), float(v[0]), float(v[1]))
         for p, v in zip(pos, vel, strict=True)

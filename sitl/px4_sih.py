@@ -158,6 +158,15 @@ PX4_SPEED_ERROR_FRACTION = 0.30
 PX4_POSITION_ERROR_M = 1.5
 
 
+def px4_rules_file(rules_file: Path) -> Path:
+    """The PX4 SIH variant of a rules file where one lies beside it (`rules.yaml` ->
+    `rules-px4-sih.yaml`: the same rules with `stopped` at PX4 SIH's measured hover speed,
+    config/rules-px4-sih.yaml says why), else the file itself."""
+    rules_file = Path(rules_file)
+    variant = rules_file.with_name(f"{rules_file.stem}-px4-sih{rules_file.suffix}")
+    return variant if variant.is_file() else rules_file
+
+
 def px4_agent_config(cfg: Any) -> Any:
     """The agent's vehicle settings for PX4 (real SITL, or our vehicle fitted to it): the
     measured error margins, no disturbance observer, PX4's estimator weighting."""

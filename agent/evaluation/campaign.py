@@ -112,6 +112,10 @@ def run_trial(trial: Trial) -> dict[str, Any]:
         sc = sc.model_copy(update={"faults": [*sc.faults, *extra]})
     if trial.vehicle is not None:
         sc = sc.model_copy(update={"vehicle": trial.vehicle})
+    if sc.vehicle == "px4_fit":  # judged as PX4 SIH flights are (sitl.px4_sih)
+        from sitl.px4_sih import px4_rules_file
+
+        rules = load_rules(px4_rules_file(cfg.rules_file))
     d = trial.dir
     d.mkdir(parents=True, exist_ok=True)
     wall0 = time.perf_counter()

@@ -376,8 +376,9 @@ def perception_lines(p: dict[str, Any] | None) -> list[str]:
     return out
 
 
-def markdown(rec: Record, metrics: RunMetrics, figures: list[Path]) -> str:
+def markdown(rec: Record, metrics: RunMetrics, figures: list[Path], rules: RuleSet) -> str:
     m = metrics
+    defs = "; ".join(f"{k}: `{v}`" for k, v in rules.definitions.items())
     lines = [
         f"# Flight report: {rec.meta.get('scenario') or rec.meta.get('vehicle_id', '')}",
         "",
@@ -385,6 +386,7 @@ def markdown(rec: Record, metrics: RunMetrics, figures: list[Path]) -> str:
         f"path {m.path_length_m:.1f} m; final cost {m.final_cost:.1f}; replans {m.replans}",
         f"- hard-rule violations in the flown trace: **{m.hard_violations}** "
         f"(signals from the {m.signal_source})",
+        f"- judged by the rules of {Path(rules.path).name}" + (f" ({defs})" if defs else ""),
     ]
     for sw in m.mode_switches:
         if sw["latency_s"] is not None:
@@ -462,6 +464,7 @@ def write_report(
         cmap = (z["cost"], float(z["resolution_m"]), tuple(float(v) for v in z["origin_ne_m"]))
     metrics = flight_metrics(rec.samples, rec.events, rec.dt, rules, SIGNALS, t0, cmap)  # type: ignore[arg-type]
     summ = summary(rec, metrics)
+    summ["judged_by"] = {"rules_file": rules.path, "definitions": dict(rules.definitions)}
     figs: list[Path] = []
     if figures and len(rec) > 2:
         figs = [
@@ -469,7 +472,7 @@ def write_report(
             plot_robustness(rec, metrics, rules, out),
             plot_limits(rec, metrics, rules, out),
         ]
-    (out / "report.md").write_text(markdown(rec, metrics, figs))
+    (out / "report.md").write_text(markdown(rec, metrics, figs, rules))
     summ["report_s"] = round(time.perf_counter() - wall0, 3)
     (out / "summary.json").write_text(json.dumps(summ, indent=2))
     return summ

@@ -20,7 +20,7 @@ import numpy as np
 from scipy import ndimage
 
 from ..rules import ModeRules
-from ..signals import OPTIMISTIC, MapView, held_labels, signals_along
+from ..signals import MapView, held_labels, params_for, signals_along
 from .grid_planner import GridPlanner
 from .problem import Planner, Problem, StartInLethal, crop
 from .screening import Screener, ScreeningFailed, ScreeningResult
@@ -59,6 +59,9 @@ class Route:
     stops: tuple[tuple[int, float], ...]
     screening: ScreeningResult
     escape: bool  # the route starts by leaving the buffer
+    # screened from its start on, without the flight's history: an obligation flown before
+    # it could no longer be met (re-screening must then judge it the same way)
+    history_lost: bool = False
 
 
 class HiddenSigns:
@@ -197,8 +200,10 @@ def plan_route(
             initial_speed_m_s=v0,
         )
 
+    sig_params = params_for(mode.stopped_kph, optimistic=True)
+
     def signals(tr: Trajectory) -> dict[str, np.ndarray]:
-        sig = signals_along(tr, view, OPTIMISTIC)
+        sig = signals_along(tr, view, sig_params)
         return out_of_buffer(sig, mode.clearance_m) if head else sig
 
     def pessimistic(tr: Trajectory, sig: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -210,6 +215,7 @@ def plan_route(
             pessimistic=pessimistic, commit_m=commit_distance_m(settings),
         )  # fmt: skip
 
+    lost = False
     try:
         result = screener(history).screen(problem, planner)
     except ScreeningFailed as e:
@@ -221,6 +227,7 @@ def plan_route(
             raise
         result = screener(None).screen(problem, planner)
         result.best.note = f"{result.best.note}; screened from now (an obligation flown is lost)"
+        lost = True
     best = np.concatenate([np.array(head, float).reshape(-1, 2), result.best.path])
     path, stops = with_stops(best)
-    return Route(result.best.trajectory, path, stops, result, bool(head))
+    return Route(result.best.trajectory, path, stops, result, bool(head), lost)

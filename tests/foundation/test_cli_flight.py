@@ -1,5 +1,6 @@
 """`safenav run`, `sim`, `report`, `eval` refuse bad input with a clear error and exit 2."""
 
+import json
 from pathlib import Path
 
 from typer.testing import CliRunner
@@ -136,3 +137,36 @@ def test_eval_replay_reruns_one_trial_exactly(tmp_path: Path) -> None:
     stored.write_bytes(stored.read_bytes()[:-8])  # the stored trial is not this flight
     res = runner.invoke(app, ["eval", "--scenario", "short", "--out", str(camp), "--replay", "2"])
     assert res.exit_code == 1 and "DIFFERS" in res.output
+
+
+def test_sim_and_report_judge_by_the_rules_flown(tmp_path: Path) -> None:
+    """`--rules` flies and judges by another rules file (here PX4 SIH's, with `stopped`
+    at 1.5 km/h), the stop-sign signals use its `stopped`, and `report` re-judges a record
+    by the rules it was flown with unless told otherwise."""
+    import numpy as np
+
+    from agent.evaluation import load_record
+
+    px4 = Path("config/rules-px4-sih.yaml").resolve()
+    out = tmp_path / "rec"
+    res = runner.invoke(app, ["sim", "--rules", str(px4), "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    summ = json.loads((out / "summary.json").read_text())
+    assert summ["judged_by"]["rules_file"] == str(px4)
+    assert summ["judged_by"]["definitions"]["stopped"] == "speed_kph < 1.5"
+    assert "stopped: `speed_kph < 1.5`" in (out / "report.md").read_text()
+    rec = load_record(out)
+    assert rec.meta["definitions"]["stopped"] == "speed_kph < 1.5"
+    # the vehicle counts as stopped at the sign under 1.5 km/h (not 0.2) in belief and truth
+    for flag, speed in (("at_stop", "speed_kph"), ("true_at_stop", "true_speed_kph")):
+        k = np.flatnonzero(rec.samples[flag] > 0.5)
+        assert len(k), flag
+        assert 0.2 < rec.samples[speed][k[0]] < 1.5, (flag, rec.samples[speed][k[0]])
+    assert summ["rules"]["R4.2"]["normal"]["triggered"]
+    res = runner.invoke(app, ["report", str(out)])
+    assert res.exit_code == 0, res.output
+    again = json.loads((out / "summary.json").read_text())
+    assert again["judged_by"]["rules_file"] == str(px4)
+    base = Path("config/rules.yaml").resolve()
+    res = runner.invoke(app, ["report", str(out), "--rules", str(base)])
+    assert json.loads((out / "summary.json").read_text())["judged_by"]["rules_file"] == str(base)

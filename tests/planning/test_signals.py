@@ -136,8 +136,20 @@ def test_an_obligation_no_route_can_meet_any_more_does_not_ground_the_vehicle() 
     assert "screened from now" in r.screening.best.note
     sig = signals_along(r.trajectory, view)
     assert rho("R3", sig) > 0  # the route itself leaves the band in time
+    # and it is re-screened as it was screened: judged with the lost obligation, every
+    # re-screening failed R3 and a PX4 flight re-planned the same route on the sidewalk
+    # for 25 s (R3 then broken by the whole hover)
+    from agent.assurance import rescreen
+
+    class _Free:  # the cost map rescreen reads: all free
+        def cost_at(self, north_m: np.ndarray, east_m: np.ndarray) -> np.ndarray:
+            return np.ones(np.shape(north_m))
+
+    assert r.history_lost
+    args = (view, _Free(), RULES, [], (), True, past(6))
+    assert rescreen(r, 0.3, *args) is None  # type: ignore[arg-type]
     # 2 s flown, 3 s left: the history is judged and the route meets it as it is
     open_ = plan_route(
         cost, 0.25, (-5.0, -10.0), view, RULES, start, goal, settings, history=past(2)
     )
-    assert "screened from now" not in open_.screening.best.note
+    assert "screened from now" not in open_.screening.best.note and not open_.history_lost
