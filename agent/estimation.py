@@ -17,7 +17,7 @@ from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import KalmanFilter
 from scipy.stats import chi2
 
-from .link import StateSample
+from .link import RangeSample, StateSample
 
 
 @dataclass(frozen=True)
@@ -175,3 +175,20 @@ class StateEstimator:
     @property
     def estimate(self) -> Estimate:
         return self.predict_at(self.t_s)
+
+
+# a distance reading this much older than the frame no longer says where the camera was
+RANGE_MAX_AGE_S = 0.25
+
+
+def camera_down_m(est_down_m: float, rng: RangeSample | None, t_s: float) -> tuple[float, bool]:
+    """The camera's down coordinate for projecting a frame taken at `t_s` to the ground:
+    minus the downward distance sensor's height above the ground where a valid reading is at
+    most `RANGE_MAX_AGE_S` from the frame, else the state estimate's down; and whether the
+    sensor gave it. The map is of flat ground under the vehicle, so what the projection
+    needs is the height above that ground: PX4's altitude estimate on SIH was 0.6 m off it
+    in 2 of 6 paper flights (GNSS height noise at alignment), which put ground points 16 %
+    too far and a stop sign 2.5 m past where it stood."""
+    if rng is not None and rng.valid and abs(t_s - rng.t_s) <= RANGE_MAX_AGE_S:
+        return -rng.distance_m, True
+    return est_down_m, False

@@ -17,6 +17,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from . import mission as M
+from .estimation import camera_down_m
+from .link import RangeSample
 from .logs import get_logger
 from .mapping.camera_model import Pose
 from .mission import energy
@@ -40,6 +42,8 @@ class Inputs:
         self._energy_waiting: str | None = None
         self.battery_pct = math.nan
         self.yaw_rad = 0.0
+        self.range: RangeSample | None = None  # the last distance sensor reading
+        self._ranged = False  # the last frame was projected from the distance sensor
 
     def _monitor_step(self) -> None:
         self.a.flight.battery_pct = self.battery_pct
@@ -118,7 +122,13 @@ class Inputs:
         est = self.a.pilot.estimator.predict_at(t_frame)
         if -est.pos_ned_m[2] < 1.0:
             return False  # on the ground: the camera sees the pad
-        pose = Pose(*est.pos_ned_m, self.yaw_rad)
+        n, e, d = est.pos_ned_m
+        down, ranged = camera_down_m(d, self.range, t_frame)
+        if ranged != self._ranged:
+            self._ranged = ranged
+            src = "rangefinder" if ranged else "estimate"
+            self.a.flight.publish("camera_height", source=src, down_m=round(down, 2))
+        pose = Pose(n, e, down, self.yaw_rad)
         labels = self.a.world.labels
         try:
             if self.a.opt.offload:
@@ -201,6 +211,10 @@ class Inputs:
         async for a in self.a.vehicle.attitudes():
             if math.isfinite(a.yaw_deg):
                 self.yaw_rad = math.radians(a.yaw_deg)
+
+    async def rangefinder(self) -> None:
+        async for r in self.a.vehicle.ranges():
+            self.range = r
 
     async def ticker(self) -> None:
         while True:

@@ -76,6 +76,22 @@ class BatterySample:
     px4_warning: bool = False
 
 
+@dataclass(frozen=True)
+class RangeSample:
+    """A downward distance sensor (DISTANCE_SENSOR): height above the ground under the
+    vehicle, metres, and the sensor's valid span."""
+
+    t_s: float
+    distance_m: float
+    min_m: float
+    max_m: float
+
+    @property
+    def valid(self) -> bool:
+        d = self.distance_m
+        return math.isfinite(d) and self.min_m <= d <= self.max_m and d > 0
+
+
 # MAV_BATTERY_CHARGE_STATE values that are PX4's warning levels
 CHARGE_STATE_WARNINGS = frozenset({2, 3, 4})  # LOW, CRITICAL, EMERGENCY
 
@@ -129,3 +145,4 @@ class Vehicle(Protocol):
     def batteries(self) -> AsyncIterator[BatterySample]: ...
     def statuses(self) -> AsyncIterator[StatusSample]: ...
     def status_texts(self) -> AsyncIterator[StatusText]: ...
+    def ranges(self) -> AsyncIterator[RangeSample]: ...

@@ -263,6 +263,7 @@ class Agent:
                     ("monitor", self.inputs.monitor),
                     ("battery", self.inputs.battery),
                     ("attitude", self.inputs.attitude),
+                    ("rangefinder", self.inputs.rangefinder),
                     ("heartbeat", self.inputs.heartbeat),
                     ("ticker", self.inputs.ticker),
                 ]

@@ -6,7 +6,14 @@ from __future__ import annotations
 from collections.abc import AsyncIterator
 
 from .channels import Broadcast
-from .link import AttitudeSample, BatterySample, StateSample, StatusSample, StatusText
+from .link import (
+    AttitudeSample,
+    BatterySample,
+    RangeSample,
+    StateSample,
+    StatusSample,
+    StatusText,
+)
 
 
 class TelemetryHub:
@@ -16,6 +23,7 @@ class TelemetryHub:
         self._battery: Broadcast[BatterySample] = Broadcast()
         self._status: Broadcast[StatusSample] = Broadcast()
         self._texts: Broadcast[StatusText] = Broadcast()
+        self._range: Broadcast[RangeSample] = Broadcast()
 
     def states(self) -> AsyncIterator[StateSample]:
         return self._state.subscribe()
@@ -31,3 +39,7 @@ class TelemetryHub:
 
     def status_texts(self) -> AsyncIterator[StatusText]:
         return self._texts.subscribe()
+
+    def ranges(self) -> AsyncIterator[RangeSample]:
+        """The downward distance sensor, where the vehicle has one (else never a sample)."""
+        return self._range.subscribe()

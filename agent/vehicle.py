@@ -36,6 +36,7 @@ from .link import (
     CommandRejected,
     ConnectTimeout,
     HealthTimeout,
+    RangeSample,
     StateSample,
     StatusSample,
     StatusText,
@@ -139,6 +140,10 @@ class MavsdkVehicle(TelemetryHub):
                 self._pump(tel.subscribe_status_text(), self._on_text), name="mavsdk-text"
             ),
             asyncio.create_task(
+                self._pump(tel.subscribe_distance_sensor(), self._on_distance),
+                name="mavsdk-distance",
+            ),
+            asyncio.create_task(
                 self._pump(
                     MavlinkDirectAsync(self.system).subscribe_message("BATTERY_STATUS"),
                     self._on_battery_status,
@@ -154,7 +159,8 @@ class MavsdkVehicle(TelemetryHub):
 
     # PX4 sends BATTERY_STATUS to an offboard link at 0.5 Hz: the 2 s low-battery dwell would
     # need two samples and switch 2-4 s late (measured on PX4 SITL, issue 14)
-    RATES_HZ = {"battery": 4.0}
+    # DISTANCE_SENSOR: the camera's height above the ground for every frame (`agent.inputs`)
+    RATES_HZ = {"battery": 4.0, "distance_sensor": 20.0}
 
     async def _request_rates(self) -> None:
         """Ask PX4 for the streams at the rates the agent needs; a refusal is logged, and
@@ -201,6 +207,16 @@ class MavsdkVehicle(TelemetryHub):
             self._charge_state = int(fields.get("charge_state", 0))
         except (ValueError, TypeError, AttributeError) as e:
             log.warning("BATTERY_STATUS not understood", error=str(e))
+
+    def _on_distance(self, d: Any) -> None:
+        self._range.publish(
+            RangeSample(
+                self.clock.now(),
+                float(d.current_distance_m),
+                float(d.minimum_distance_m),
+                float(d.maximum_distance_m),
+            )
+        )
 
     def _on_attitude(self, a: Any) -> None:
         self._attitude.publish(

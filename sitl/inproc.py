@@ -23,6 +23,7 @@ from agent.link import (
     BatterySample,
     CommandRejected,
     HealthTimeout,
+    RangeSample,
     StateSample,
     StatusSample,
     StatusText,
@@ -119,6 +120,12 @@ class InProcessVehicle(TelemetryHub):
                 self._publish_status()
         elif kind == "SYS_STATUS":
             self._healthy = (msg.onboard_control_sensors_health & SENSORS) == SENSORS
+        elif kind == "DISTANCE_SENSOR":
+            self._range.publish(
+                RangeSample(
+                    t, msg.current_distance / 100, msg.min_distance / 100, msg.max_distance / 100
+                )
+            )
         elif kind == "HOME_POSITION":
             self._home = True
         elif kind == "STATUSTEXT":

@@ -64,6 +64,9 @@ class SimParams:
     attitude_hz: float = 30.0
     global_hz: float = 10.0
     slow_hz: float = 2.0  # SYS_STATUS, BATTERY_STATUS, EXTENDED_SYS_STATE, GPS_RAW_INT
+    # a downward distance sensor's DISTANCE_SENSOR (the true height, 1 cm steps, as SIH's
+    # 50 Hz one); 0: none (our default vehicle has none; the PX4-fitted one has SIH's)
+    rangefinder_hz: float = 0.0
     position_noise_m: float = 0.02
     velocity_noise_m_s: float = 0.02
     seed: int = 0
@@ -453,6 +456,23 @@ class SimPX4:
             self._gps_raw()
         if self._every("home", 0.5):
             self._home_position()
+        if self.p.rangefinder_hz > 0 and self._every("range", self.p.rangefinder_hz):
+            self._distance_sensor()
+
+    def _distance_sensor(self) -> None:
+        height_cm = max(0, min(65535, int(round(-self.state.pos_ned_m[2] * 100))))
+        self._out(
+            self.mav.distance_sensor_encode(
+                self._time_boot_ms(),
+                1,
+                10000,
+                height_cm,
+                mavlink.MAV_DISTANCE_SENSOR_LASER,
+                0,
+                mavlink.MAV_SENSOR_ROTATION_PITCH_270,
+                0,
+            )  # fmt: skip
+        )
 
     def _time_boot_ms(self) -> int:
         return int(self.t_s * 1000) & 0xFFFFFFFF

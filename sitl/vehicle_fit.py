@@ -96,6 +96,7 @@ def fitted(p: SimParams | None = None, ekf2: str = "sih") -> SimParams:
         land_descent_m_s=f["land_descent_m_s"],
         land_detect_s=f["land_detect_s"],
         position_noise_m=0.0,  # EKF2's output is smooth: its error is the slow one above
+        rangefinder_hz=50.0,  # SIH's distance sensor (true height to 0.01 m, 50 Hz)
     )
 
 

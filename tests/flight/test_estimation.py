@@ -75,3 +75,20 @@ def test_predict_at_extrapolates():
     p = est.predict_at(3.9)
     assert abs(p.pos_ned_m[0] - 3.9) < 0.05
     assert p.speed_kph == p.speed_m_s * 3.6
+
+
+def test_the_camera_height_comes_from_a_fresh_valid_distance_reading() -> None:
+    """The ground projection needs the height above the ground: a valid downward distance
+    reading within RANGE_MAX_AGE_S of the frame gives it, anything else falls back on the
+    estimate's down (no sensor, stale, out of its span, NaN, zero)."""
+    from agent.estimation import RANGE_MAX_AGE_S, camera_down_m
+    from agent.link import RangeSample
+
+    good = RangeSample(10.0, 4.3, 0.1, 40.0)
+    assert camera_down_m(-4.98, good, 10.1) == (-4.3, True)
+    assert camera_down_m(-4.98, None, 10.1) == (-4.98, False)
+    assert camera_down_m(-4.98, good, 10.0 + RANGE_MAX_AGE_S + 0.01) == (-4.98, False)
+    assert camera_down_m(-4.98, good, 10.0 - RANGE_MAX_AGE_S - 0.01) == (-4.98, False)
+    for bad in (50.0, 0.05, 0.0, float("nan")):
+        r = RangeSample(10.0, bad, 0.0 if bad == 0.0 else 0.1, 40.0)
+        assert camera_down_m(-4.98, r, 10.0) == (-4.98, False), bad

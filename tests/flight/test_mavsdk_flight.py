@@ -188,3 +188,31 @@ async def test_px4s_low_battery_warning_reaches_a_companion_computer(sim, vehicl
         task.cancel()
     assert not seen[0][1] and seen[0][0] > 15.0  # no warning above PX4's BAT_LOW_THR
     assert all(p <= 15.0 for p, w in seen if w)
+
+
+@pytest.mark.parametrize("sim_params", [SimParams(rangefinder_hz=50.0, position_error_z_m=0.6)])
+async def test_the_distance_sensor_reaches_the_agent_through_mavsdk(sim, vehicle):
+    """PX4 SIH's downward distance sensor reads the true height while PX4's altitude
+    estimate is off it by up to 0.6 m (issue 14): the agent receives DISTANCE_SENSOR
+    through MAVSDK, and the camera's projection height is the sensor's, not the estimate's."""
+    from agent.estimation import camera_down_m
+
+    ranges = []
+
+    async def watch() -> None:
+        async for r in vehicle.ranges():
+            ranges.append((r, sim.sim.state.pos_ned_m[2]))
+
+    async with make_pilot(vehicle) as pilot:
+        task = asyncio.create_task(watch())
+        await pilot.start(3.0)
+        await asyncio.sleep(1.0)
+        task.cancel()
+        est = pilot.estimate()
+    airborne = [(r, true_down) for r, true_down in ranges if r.distance_m > 2.0]
+    assert len(airborne) > 20, len(ranges)
+    for r, true_down in airborne:
+        assert r.valid and abs(r.distance_m + true_down) < 0.05, (r, true_down)
+    last, true_down = airborne[-1]
+    down, ranged = camera_down_m(est.pos_ned_m[2], last, last.t_s)
+    assert ranged and abs(down - true_down) < 0.05

@@ -235,3 +235,24 @@ def test_the_fitted_vehicle_takes_off_to_its_height_above_home_as_estimated_at_a
         assert sim.mode.name == "HOLD", seed  # type: ignore[attr-defined]  # take-off complete
         climbed = home - sim.hold_point[2]  # type: ignore[attr-defined]  # where it finished
         assert climbed == pytest.approx(5.0, abs=0.1), (seed, climbed)
+
+
+def test_the_fitted_vehicle_projects_its_camera_from_its_distance_sensor(tmp_path: Path) -> None:
+    """The PX4-fitted vehicle's altitude estimate drifts off the truth as PX4's does (0.6 m
+    in 2 of 6 real-PX4 paper flights, issue 14); its distance sensor, as SIH's, reads the
+    true height, and every frame is projected from that height."""
+    from agent.config import load_config
+    from agent.evaluation import load_record
+    from agent.rules import load_rules
+    from sitl.agent_sim import fly_lockstep
+    from sitl.scenario import load_scenario, scenario_path
+
+    cfg = load_config("config/agent.yaml")
+    sc = load_scenario(scenario_path("short")).model_copy(update={"vehicle": "px4_fit"})
+    fly_lockstep(sc, cfg, load_rules(cfg.rules_file), record_dir=tmp_path, charge_compute=False)
+    rec = load_record(tmp_path)
+    heights = rec.events_of("camera_height")
+    assert [e["source"] for e in heights] == ["rangefinder"], heights
+    t = rec.samples["t_s"] - rec.meta["clock_t0_s"]
+    k = int(np.searchsorted(t, heights[0]["t_s"]))
+    assert abs(heights[0]["down_m"] - rec.samples["true_down_m"][k]) < 0.1
