@@ -63,6 +63,13 @@ def run(
             help="take over a vehicle already in the air (otherwise refused: exit 3)",
         ),
     ] = False,
+    rules_file: Annotated[
+        Path | None,
+        typer.Option(
+            "--rules",
+            help="rules file (default: the config's), e.g. config/rules-px4-sih.yaml on PX4 SIH",
+        ),
+    ] = None,
 ) -> None:
     """Fly a real vehicle or PX4 SITL (MAVSDK on the config's connection URL).
 
@@ -76,7 +83,7 @@ def run(
     from .logs import configure_logging
     from .service import record_dir_for, run_agent
 
-    cfg, rules = _load(config)
+    cfg, rules = _load(config, rules_file)
     configure_logging(cfg.logging.level, cfg.logging.json_output)
     target = _goal(goal) or cfg.goal_north_east_m
     rec = record_dir_for(cfg, out)

@@ -170,3 +170,12 @@ def test_sim_and_report_judge_by_the_rules_flown(tmp_path: Path) -> None:
     base = Path("config/rules.yaml").resolve()
     res = runner.invoke(app, ["report", str(out), "--rules", str(base)])
     assert json.loads((out / "summary.json").read_text())["judged_by"]["rules_file"] == str(base)
+
+
+def test_run_and_sim_refuse_a_bad_rules_file(tmp_path: Path) -> None:
+    bad = tmp_path / "rules.yaml"
+    bad.write_text("version: 1\nextends: missing.yaml\n")
+    for cmd in ("run", "sim"):
+        res = runner.invoke(app, [cmd, "--rules", str(bad), "--out", str(tmp_path / cmd)])
+        assert res.exit_code == 2, (cmd, res.output)
+        assert f"{bad}:2: extends:" in res.output and "missing.yaml" in res.output, res.output
