@@ -153,9 +153,12 @@ def test_disturbance_compensation_keeps_speed_and_stops_on_the_truth(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fix: str
 ) -> None:
     """The wind the velocity loop leaves adds to every command: without the compensation
-    this trial's true speed passes 3 km/h in low battery with 2.3 km/h commanded, and its
-    stop at the sign drifts above 0.2 km/h (R4.1/R4.2; 40 of 40 trials of seeds 80-119
-    broke a stop-sign rule without it)."""
+    this trial's stop at the sign drifts above 0.2 km/h (R4.1/R4.2; 40 of 40 trials of seeds
+    80-119 broke a stop-sign rule without it) and its true speed in low battery comes within
+    0.24 km/h of 3 km/h (0.54 with it). Before routes screened without a lost obligation were
+    re-screened the same way (2026-12-21), the route planned after its R4.1 break was
+    re-screened against that break and re-planned once more; that flight then passed 3 km/h
+    by 0.06 km/h."""
     if fix == "removed":
         orig_init = Pilot.__init__
 
@@ -166,9 +169,10 @@ def test_disturbance_compensation_keeps_speed_and_stops_on_the_truth(
         monkeypatch.setattr(Pilot, "__init__", no_observer)
     summ, _ = _trial(tmp_path, 110)
     if fix == "removed":
-        assert _violations(summ, "R1", "low_battery") > 0
         assert _violations(summ, "R4.2", "normal") > 0
+        assert summ["rules"]["R1"]["low_battery"]["robustness"] < 0.3  # measured 0.24
         return
+    assert summ["rules"]["R1"]["low_battery"]["robustness"] > 0.4  # measured 0.54
     assert summ["hard_violations"] == 0, json.dumps(summ["rules"])
 
 
