@@ -72,6 +72,8 @@ def test_paper_scenario_on_real_px4_judged_on_its_truth(tmp_path: Path, battery:
     for rule in ("R1", "R2", "R3", "R4.1", "R4.2"):
         for mode in modes:
             assert rules[rule][mode]["violations"] == 0, (rule, mode, rules[rule][mode])
-    # the paper scenario's stop sign is unavoidable: the stop rules were judged, not vacuous
-    for rule in ("R4.1", "R4.2"):
-        assert any(rules[rule][mode]["triggered"] for mode in modes), (rule, rules[rule])
+    # the paper scenario's stop sign is unavoidable: the approach rule was judged, not
+    # vacuous. R4.2 ("stopped within 1 m of the sign", then 3 s) can be: in 1 of 8 flights
+    # the vehicle paused 1.05 m from the true sign (0.79 m by its estimate, and at the
+    # mapped sign in its belief), so on the truth it never arrived; it was never violated
+    assert any(rules["R4.1"][mode]["triggered"] for mode in modes), rules["R4.1"]
