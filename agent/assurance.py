@@ -112,7 +112,7 @@ def rescreen(
 
     Pure: `view` and `cmap` are snapshots; stop signs are matched by position. A route
     screened without the history (`Route.history_lost`) is re-screened without it too: with
-    it, the lost obligation failed every re-screening, and a PX4 flight hovered 25 s on the
+    it, the lost obligation failed every re-screening, and a PX4 flight hovered 36 s on the
     sidewalk re-planning the same route (R3 broken by the whole hover)."""
     if route.history_lost:
         history = None

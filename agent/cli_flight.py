@@ -28,23 +28,19 @@ def _goal(text: str | None) -> tuple[float, float] | None:
 
 def _load(config: Path, rules_file: Path | None = None) -> tuple[AgentConfig, RuleSet]:
     """The agent config and its rules (or the rules file `rules_file`); exit 2 if invalid."""
+    cfg = _config(config)
+    return cfg, _rules(rules_file or cfg.rules_file)
+
+
+def _config(config: Path) -> AgentConfig:
     try:
-        cfg = load_config(config)
-        rules = load_rules(rules_file or cfg.rules_file)
-    except (ConfigError, RulesError) as e:
+        return load_config(config)
+    except ConfigError as e:
         typer.echo(f"error: {e}", err=True)
         raise typer.Exit(2) from None
-    return cfg, rules
 
 
-def _px4_rules(cfg: AgentConfig, rules: RuleSet) -> RuleSet:
-    """The config's rules as flown on PX4 SIH: their `-px4-sih` variant where one exists
-    (`sitl.px4_sih.px4_rules_file`)."""
-    from sitl.px4_sih import px4_rules_file
-
-    path = px4_rules_file(cfg.rules_file)
-    if path == cfg.rules_file:
-        return rules
+def _rules(path: Path) -> RuleSet:
     try:
         return load_rules(path)
     except RulesError as e:
@@ -167,6 +163,7 @@ def sim(
     `--seed N` flies trial N of `safenav eval` on that scenario (the scenario randomised as
     the campaign does); without it the scenario file as written. With --px4 the vehicle is
     real PX4 SITL (SIH) and the report is judged on its truth."""
+    from sitl.px4_sih import rules_file_for
     from sitl.scenario import ScenarioError, load_scenario, scenario_path
 
     from .evaluation import load_record
@@ -176,12 +173,11 @@ def sim(
     from .logs import configure_logging
     from .yamlio import write_yaml
 
-    cfg, rules = _load(config, rules_file)
+    cfg = _config(config)
     configure_logging(cfg.logging.level, cfg.logging.json_output)
     try:
         sc = load_scenario(scenario_path(scenario))
-        rec = prepare_record_dir(out, force)
-    except (ScenarioError, OutDirError) as e:
+    except ScenarioError as e:
         typer.echo(f"error: {e}", err=True)
         raise typer.Exit(2) from None
     if seed is not None:
@@ -189,8 +185,12 @@ def sim(
     _check_vehicle(vehicle)
     if vehicle is not None:
         sc = sc.model_copy(update={"vehicle": vehicle})
-    if rules_file is None and (px4 is not None or sc.vehicle == "px4_fit"):
-        rules = _px4_rules(cfg, rules)
+    rules = _rules(rules_file or rules_file_for(cfg.rules_file, sc.vehicle, px4 is not None))
+    try:
+        rec = prepare_record_dir(out, force)
+    except OutDirError as e:
+        typer.echo(f"error: {e}", err=True)
+        raise typer.Exit(2) from None
     flown = rec / "scenario.yaml"  # the scenario as flown: `--scenario` of a replay
     write_yaml(flown, sc.model_dump(mode="json"))
     if px4 is not None:

@@ -9,7 +9,6 @@ is a `RulesError` naming the file, the line and the field. A file may change ano
 
 from __future__ import annotations
 
-import dataclasses
 import difflib
 import math
 import re
@@ -210,9 +209,7 @@ class _Checker:
                 )
             seen[rule.id] = i
         stopped = self._stopped_kph(defs)
-        modes = {
-            m: dataclasses.replace(self._mode(m, defs), stopped_kph=stopped) for m in raw.modes
-        }
+        modes = {m: self._mode(m, defs, stopped) for m in raw.modes}
         return RuleSet(
             self.path,
             dict(raw.signals),
@@ -336,7 +333,7 @@ class _Checker:
         hint = f"did you mean '{close[0]}'? " if close else ""
         return f"unknown {what} '{name}'; {hint}declared {what}s: {sorted(known)}"
 
-    def _mode(self, mode: str, defs: dict[str, Formula]) -> ModeRules:
+    def _mode(self, mode: str, defs: dict[str, Formula], stopped_kph: float) -> ModeRules:
         decl = self.raw.modes[mode]
         specs: list[Spec] = []
         soft: list[Spec] = []
@@ -410,6 +407,7 @@ class _Checker:
             decl.base_cost_per_m,
             limits["speed_limit_kph"],
             limits["clearance_m"],
+            stopped_kph,
         )
 
     def _spec(

@@ -167,6 +167,12 @@ def px4_rules_file(rules_file: Path) -> Path:
     return variant if variant.is_file() else rules_file
 
 
+def rules_file_for(rules_file: Path, vehicle: str | None, px4: bool = False) -> Path:
+    """The rules file a flight is judged by: on real PX4 SIH (`px4`) or the vehicle fitted
+    to it (`px4_fit`), `px4_rules_file`; else `rules_file` itself."""
+    return px4_rules_file(rules_file) if px4 or vehicle == "px4_fit" else Path(rules_file)
+
+
 def px4_agent_config(cfg: Any) -> Any:
     """The agent's vehicle settings for PX4 (real SITL, or our vehicle fitted to it): the
     measured error margins, no disturbance observer, PX4's estimator weighting."""

@@ -99,11 +99,11 @@ def run_trial(trial: Trial) -> dict[str, Any]:
     from agent.logs import configure_logging
     from agent.rules import load_rules
     from sitl.agent_sim import fly_lockstep
+    from sitl.px4_sih import rules_file_for
     from sitl.scenario import load_scenario, scenario_path
 
     configure_logging("error")
     cfg = load_config(trial.config)
-    rules = load_rules(cfg.rules_file)
     sc = randomised(load_scenario(scenario_path(trial.scenario)), trial.seed)
     if trial.faults:
         from sitl.scenario import FaultSpec
@@ -112,10 +112,7 @@ def run_trial(trial: Trial) -> dict[str, Any]:
         sc = sc.model_copy(update={"faults": [*sc.faults, *extra]})
     if trial.vehicle is not None:
         sc = sc.model_copy(update={"vehicle": trial.vehicle})
-    if sc.vehicle == "px4_fit":  # judged as PX4 SIH flights are (sitl.px4_sih)
-        from sitl.px4_sih import px4_rules_file
-
-        rules = load_rules(px4_rules_file(cfg.rules_file))
+    rules = load_rules(rules_file_for(cfg.rules_file, sc.vehicle))  # px4_fit: as on PX4 SIH
     d = trial.dir
     d.mkdir(parents=True, exist_ok=True)
     wall0 = time.perf_counter()

@@ -9,7 +9,7 @@ import pytest
 
 from agent.rules import DEFAULT_STOPPED_KPH, RulesError, load_rules
 from agent.signals import SignalDeriver, params_for
-from sitl.px4_sih import px4_rules_file
+from sitl.px4_sih import px4_rules_file, rules_file_for
 
 ROOT = Path(__file__).resolve().parents[2]
 BASE = ROOT / "config" / "rules.yaml"
@@ -38,6 +38,10 @@ def test_the_px4_sih_rules_are_the_papers_with_a_measured_stopped() -> None:
     assert px4.modes["normal"].stopped_kph < 2
     assert px4_rules_file(BASE) == ROOT / "config" / "rules-px4-sih.yaml"
     assert px4_rules_file(ROOT / "config" / "agent.yaml") == ROOT / "config" / "agent.yaml"
+    # which flights are judged so: real PX4 SIH and the vehicle fitted to it
+    px4_file = ROOT / "config" / "rules-px4-sih.yaml"
+    assert rules_file_for(BASE, "lag") == rules_file_for(BASE, None) == BASE
+    assert rules_file_for(BASE, "px4_fit") == rules_file_for(BASE, "lag", px4=True) == px4_file
 
 
 def test_an_overlay_replaces_a_rule_in_place_and_adds_new_ones(tmp_path: Path) -> None:

@@ -138,7 +138,7 @@ def test_an_obligation_no_route_can_meet_any_more_does_not_ground_the_vehicle() 
     assert rho("R3", sig) > 0  # the route itself leaves the band in time
     # and it is re-screened as it was screened: judged with the lost obligation, every
     # re-screening failed R3 and a PX4 flight re-planned the same route on the sidewalk
-    # for 25 s (R3 then broken by the whole hover)
+    # for 36 s (R3 then broken by the whole hover)
     from agent.assurance import rescreen
 
     class _Free:  # the cost map rescreen reads: all free

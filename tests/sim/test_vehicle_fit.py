@@ -256,3 +256,16 @@ def test_the_fitted_vehicle_projects_its_camera_from_its_distance_sensor(tmp_pat
     t = rec.samples["t_s"] - rec.meta["clock_t0_s"]
     k = int(np.searchsorted(t, heights[0]["t_s"]))
     assert abs(heights[0]["down_m"] - rec.samples["true_down_m"][k]) < 0.1
+
+
+def test_a_campaign_trial_of_the_fitted_vehicle_is_judged_by_the_px4_sih_rules(
+    tmp_path: Path,
+) -> None:
+    """The fitted vehicle hovers as PX4 on SIH does, so its trials are judged as `safenav sim
+    --px4` flights are (`stopped` at 1.5 km/h), and the lag vehicle's by the config's rules."""
+    from agent.evaluation.campaign import Trial, run_trial
+
+    for vehicle, rules in (("px4_fit", "rules-px4-sih.yaml"), ("lag", "rules.yaml")):
+        trial = Trial("short", "config/agent.yaml", "agent", 0, str(tmp_path / vehicle))
+        summ = run_trial(replace(trial, vehicle=vehicle, figures=False))
+        assert Path(summ["judged_by"]["rules_file"]).name == rules, vehicle
