@@ -191,9 +191,7 @@ class _Checker:
         self.raw, self.path, self.origins, self.sources = raw, path, origins, sources
 
     def fail(self, loc: Loc, message: str) -> RulesError:
-        err = self.origins.error(RulesError, loc, message)
-        assert isinstance(err, RulesError)
-        return err
+        return self.origins.error(RulesError, loc, message)
 
     def build(self) -> RuleSet:
         raw = self.raw

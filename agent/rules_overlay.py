@@ -17,11 +17,12 @@ in the file it came from.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from .yamlio import FileError, Loc, Marks, field_name, load_yaml
 
 SECTIONS = ("signals", "labels", "definitions", "modes")
+E = TypeVar("E", bound=FileError)
 MAX_DEPTH = 8
 
 
@@ -43,7 +44,7 @@ class Origins:
                 return doc.locate((*at, *loc[n:]))
         return self.path, self.marks.line(loc), loc
 
-    def error(self, error: type[FileError], loc: Loc, message: str) -> FileError:
+    def error(self, error: type[E], loc: Loc, message: str) -> E:
         path, line, real = self.locate(loc)
         return error(path, line, field_name(real), message)
 

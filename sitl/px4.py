@@ -471,7 +471,7 @@ class SimPX4:
                 0,
                 mavlink.MAV_SENSOR_ROTATION_PITCH_270,
                 0,
-            )  # fmt: skip
+            )
         )
 
     def _time_boot_ms(self) -> int:
