@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import asyncio
 import json
+from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, TypeVar
 
 import typer
 
@@ -14,6 +15,7 @@ from .config import AgentConfig, ConfigError, load_config
 from .rules import RulesError, RuleSet, load_rules
 
 DEFAULT_CONFIG = Path("config/agent.yaml")
+T = TypeVar("T")
 
 
 def _goal(text: str | None) -> tuple[float, float] | None:
@@ -33,17 +35,18 @@ def _load(config: Path, rules_file: Path | None = None) -> tuple[AgentConfig, Ru
 
 
 def _config(config: Path) -> AgentConfig:
-    try:
-        return load_config(config)
-    except ConfigError as e:
-        typer.echo(f"error: {e}", err=True)
-        raise typer.Exit(2) from None
+    return _or_exit(load_config, config)
 
 
 def _rules(path: Path) -> RuleSet:
+    return _or_exit(load_rules, path)
+
+
+def _or_exit(load: Callable[[Path], T], path: Path) -> T:
+    """`load(path)`, or the file's error printed and exit 2."""
     try:
-        return load_rules(path)
-    except RulesError as e:
+        return load(path)
+    except (ConfigError, RulesError) as e:
         typer.echo(f"error: {e}", err=True)
         raise typer.Exit(2) from None
 
