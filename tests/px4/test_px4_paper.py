@@ -73,7 +73,7 @@ def test_paper_scenario_on_real_px4_judged_on_its_truth(tmp_path: Path, battery:
         for mode in modes:
             assert rules[rule][mode]["violations"] == 0, (rule, mode, rules[rule][mode])
     # the paper scenario's stop sign is unavoidable: the approach rule was judged, not
-    # vacuous. R4.2 ("stopped within 1 m of the sign", then 3 s) can be: in 1 of 8 flights
-    # the vehicle paused 1.05 m from the true sign (0.79 m by its estimate, and at the
-    # mapped sign in its belief), so on the truth it never arrived; it was never violated
+    # vacuous. R4.2 ("stopped within 1 m of the sign", then 3 s) can be: in 2 of 12 flights
+    # the vehicle paused 1.05 and 1.22 m from the true sign (at the mapped sign in its
+    # belief), so on the truth it never arrived; it was never violated
     assert any(rules["R4.1"][mode]["triggered"] for mode in modes), rules["R4.1"]
