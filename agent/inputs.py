@@ -93,7 +93,7 @@ class Inputs:
         lost = False
         last_fused = self.a.clock.now()
         while True:
-            got = await self.a.frames.next(period)
+            got = await self.a.frames.next(period, self._airborne)
             now = self.a.clock.now()
             if not self._airborne():
                 last_fused = now  # on the ground or landing: the camera is not needed

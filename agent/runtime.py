@@ -71,9 +71,13 @@ STATUS_SETTLE_S = 1.5  # PX4 heartbeats (armed, mode) come at 1 Hz
 
 class FrameFeed(Protocol):
     """Camera frames for the agent: the next image and its capture time on the agent's
-    clock, or None when no frame came within `timeout_s` (a dropout)."""
+    clock, or None when no frame came within `timeout_s` (a dropout). `wanted`, asked when
+    the frame is there, says whether the agent will use it: a feed may skip the work of
+    producing one that is not (the simulator's renderer; a real camera's frame is free)."""
 
-    async def next(self, timeout_s: float) -> tuple[float, np.ndarray] | None: ...
+    async def next(
+        self, timeout_s: float, wanted: Callable[[], bool] = lambda: True
+    ) -> tuple[float, np.ndarray] | None: ...
 
 
 TrueState = Callable[[], tuple[float, float, float, float, float, float]]

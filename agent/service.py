@@ -9,6 +9,7 @@ import asyncio
 import contextlib
 import signal
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +34,9 @@ class CameraFeed:
         self.source = source
         self.seq = -1
 
-    async def next(self, timeout_s: float) -> tuple[float, np.ndarray] | None:
+    async def next(
+        self, timeout_s: float, wanted: Callable[[], bool] = lambda: True
+    ) -> tuple[float, np.ndarray] | None:
         f = await asyncio.to_thread(self.source.wait_newer, self.seq, timeout_s)
         if f is None:
             return None

@@ -44,9 +44,11 @@ class SimFrameFeed:
     def __init__(self, camera: SimCamera) -> None:
         self.camera = camera
 
-    async def next(self, timeout_s: float) -> tuple[float, np.ndarray] | None:
+    async def next(
+        self, timeout_s: float, wanted: Callable[[], bool] = lambda: True
+    ) -> tuple[float, np.ndarray] | None:
         await asyncio.sleep(timeout_s)
-        img = self.camera.next_frame()
+        img = self.camera.next_frame(wanted())
         if img is None:
             return None
         return asyncio.get_running_loop().time(), img

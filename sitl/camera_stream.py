@@ -48,8 +48,10 @@ class SimCamera:
         self.last_image: np.ndarray | None = None
         self._last: tuple[float, Pose] | None = None
 
-    def next_frame(self) -> np.ndarray | None:
-        """The next image, or None for a dropout (scheduled, random, or no pose yet)."""
+    def next_frame(self, wanted: bool = True) -> np.ndarray | None:
+        """The next image, or None for a dropout (scheduled, random, or no pose yet) or for
+        a frame not `wanted`: then the shot is taken but not rendered (the camera and its
+        renderer's noise advance as for a rendered one, so later frames are the same)."""
         p = self.pose()
         t = self.clock() if self.clock else None
         if p is None or not p.finite:
@@ -62,12 +64,14 @@ class SimCamera:
             return None
         self.frames += 1
         if self.raycast is not None:
-            img, labels = self.raycast.render(
-                p.north_m, p.east_m, p.down_m, p.yaw_rad, self._velocity(t, p)
-            )
+            vel = self._velocity(t, p)
+            if not wanted:
+                self.raycast.skip()
+                return None
+            img, labels = self.raycast.render(p.north_m, p.east_m, p.down_m, p.yaw_rad, vel)
             self.last_image, self.last_labels = img, labels
             return img
-        return render(
+        return render(  # the warp renderer draws its noise from `rng`: rendered even unwanted
             self.scene.appearance,
             self.scene.spec,
             self.intr,

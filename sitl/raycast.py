@@ -128,6 +128,12 @@ class RaycastRenderer:
             colour += self._noise[int(self.rng.integers(len(self._noise)))]
         return np.clip(colour, 0, 255).astype(np.uint8), labels
 
+    def skip(self) -> None:
+        """A frame taken and not rendered: the noise draw `render` would make, so the frames
+        after it are those of a camera that rendered every one."""
+        if self.opt.noise_std > 0:
+            self.rng.integers(len(self._noise))
+
     def _ground(self, cam: CameraPose) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The pixels' rays (H, W, 3) and what each sees of the ground or the sky: colour,
         labels and the ray length to the ground (inf: sky, or beyond `FAR_M`)."""

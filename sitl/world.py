@@ -4,6 +4,7 @@ ground truth T&E compares the agent's beliefs with. Reproducible for a seed."""
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -48,10 +49,15 @@ class Scene:
         ground = self.labels.copy()  # the ground under the crowns, for shadows
         self.ground_labels = ground  # the terrain alone (the ray-cast renderer's ground)
         for t in self.trees:
-            self.labels[np.hypot(self._north - t.north_m, self._east - t.east_m) < t.radius_m] = 2
+            win = self._window(t.north_m, t.east_m, t.radius_m)
+            n, e = self._north[win], self._east[win]
+            self.labels[win][np.hypot(n - t.north_m, e - t.east_m) < t.radius_m] = 2
         for n, e in self.stop_signs:
-            self.labels[self._octagon(n, e, 0.5)] = LABELS.index("stop_sign")
-        self.appearance = self._paint(ground, rng)
+            win = self._window(n, e, 0.5)
+            self.labels[win][self._octagon(self._north[win], self._east[win], n, e, 0.5)] = (
+                LABELS.index("stop_sign")
+            )
+        self._paint_rng = rng  # the appearance is painted on first use, with what is left
         water = self.labels == LABELS.index("water")
         self._water_dist = (
             cv2.distanceTransform((~water).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
@@ -79,9 +85,26 @@ class Scene:
         t = np.clip(((n - an) * dn + (e - ae) * de) / length2, 0, 1)
         return np.asarray(np.hypot(n - (an + t * dn), e - (ae + t * de)) <= wd / 2)
 
-    def _octagon(self, n: float, e: float, r: float) -> np.ndarray:
-        ang = np.arctan2(self._east - e, self._north - n)
-        dist = np.hypot(self._north - n, self._east - e)
+    @functools.cached_property
+    def appearance(self) -> np.ndarray:
+        """The top-down colour raster (the warp renderer's world): painted on first use, as
+        only the warp renderer and the frames tool need it."""
+        return self._paint(self.ground_labels, self._paint_rng)
+
+    def _window(self, n: float, e: float, r: float) -> tuple[slice, slice]:
+        """The grid cells whose centres can lie within `r` of (n, e) (a cell's margin
+        round it): an object's mask is computed there, the same cells as on the grid."""
+        sp = self.spec
+        i0 = max(int(math.floor((n - r - sp.origin_n_m) / sp.resolution_m)) - 1, 0)
+        i1 = min(int(math.ceil((n + r - sp.origin_n_m) / sp.resolution_m)) + 2, sp.rows)
+        j0 = max(int(math.floor((e - r - sp.origin_e_m) / sp.resolution_m)) - 1, 0)
+        j1 = min(int(math.ceil((e + r - sp.origin_e_m) / sp.resolution_m)) + 2, sp.cols)
+        return slice(i0, max(i0, i1)), slice(j0, max(j0, j1))
+
+    @staticmethod
+    def _octagon(north: np.ndarray, east: np.ndarray, n: float, e: float, r: float) -> np.ndarray:
+        ang = np.arctan2(east - e, north - n)
+        dist = np.hypot(north - n, east - e)
         # distance to the edge of a regular octagon of circumradius r at each bearing
         sector = np.mod(ang, math.pi / 4) - math.pi / 8
         return dist <= r * math.cos(math.pi / 8) / np.cos(sector)

@@ -99,3 +99,36 @@ def test_culling_objects_out_of_view_changes_no_pixel(monkeypatch) -> None:  # t
     full = [RaycastRenderer(scene, LENS, 60.0, seed=0).render(*p) for p in poses]
     for (a, la), (b, lb) in zip(fast, full, strict=True):
         assert np.array_equal(la, lb) and np.array_equal(a, b)
+
+
+def test_a_frame_not_wanted_leaves_the_frames_after_it_as_rendered() -> None:
+    """The agent does not want frames on the ground: the camera takes them unrendered, and
+    its noise draws and motion tracking advance as if rendered (a seed's record stays)."""
+    from agent.config import load_config
+    from agent.mapping.camera_model import Pose
+    from sitl.camera_stream import SimCamera
+
+    sc = load_scenario(scenario_path("paper"))
+    cam = sc.camera.model_copy(update={"noise_std": 4.0, "motion_blur_s": 0.05})
+    scene = Scene(sc.model_copy(update={"camera": cam}))
+    cfg = load_config("config/agent.yaml").camera
+    poses = [Pose(2.0 + 0.6 * k, 0.3 * k, -5.0, 0.1 * k) for k in range(6)]
+
+    def camera() -> tuple[SimCamera, list[float]]:
+        t = [0.0]
+        return SimCamera(scene, cfg, lambda: poses[int(t[0] / 0.2 + 0.5)], lambda: t[0]), t
+
+    every, t_a = camera()
+    frames = []
+    for k in range(len(poses)):
+        t_a[0] = 0.2 * k
+        frames.append(every.next_frame())
+    some, t_b = camera()
+    for k in range(len(poses)):
+        t_b[0] = 0.2 * k
+        img = some.next_frame(wanted=k >= 3)
+        if k < 3:
+            assert img is None
+        else:
+            assert img is not None and np.array_equal(img, frames[k]), k
+    assert some.frames == every.frames == len(poses)

@@ -11,7 +11,7 @@ import pytest
 from agent.mapping.camera_model import Intrinsics, Mount, Pose, project
 from agent.mapping.grid import GridSpec
 from sitl.render import render
-from sitl.scenario import ScenarioError, load_scenario
+from sitl.scenario import LABELS, ScenarioError, load_scenario
 from sitl.world import Scene
 
 SCENARIOS = sorted(Path("config/scenarios").glob("*.yaml"))
@@ -126,3 +126,23 @@ def test_render_time_budget_shape():
         noise_std=3,
     )
     assert img.shape == (480, 640, 3) and img.dtype == np.uint8
+
+
+@pytest.mark.parametrize("path", ["config/scenarios/stress.yaml", PAPER])
+def test_object_masks_are_those_of_the_whole_grid(path):
+    """Crowns and stop-sign octagons are labelled within each object's window of cells:
+    the same cells as a test over the whole grid."""
+    scene = Scene(load_scenario(path), seed=5)
+    sp = scene.spec
+    ii, jj = np.mgrid[0 : sp.rows, 0 : sp.cols]
+    north = sp.origin_n_m + (ii + 0.5) * sp.resolution_m
+    east = sp.origin_e_m + (jj + 0.5) * sp.resolution_m
+    want = scene.ground_labels.copy()
+    for t in scene.trees:
+        want[np.hypot(north - t.north_m, east - t.east_m) < t.radius_m] = LABELS.index("tree")
+    for n, e in scene.stop_signs:
+        ang = np.arctan2(east - e, north - n)
+        sector = np.mod(ang, math.pi / 4) - math.pi / 8
+        octagon = np.hypot(north - n, east - e) <= 0.5 * math.cos(math.pi / 8) / np.cos(sector)
+        want[octagon] = LABELS.index("stop_sign")
+    assert scene.trees and np.array_equal(scene.labels, want)
