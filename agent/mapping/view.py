@@ -6,13 +6,43 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
+from numba import njit
 from scipy import ndimage
 
 from .costmap import CostMap, stop_signs
 from .semantic import SemanticGrid
 
 HOLE_FILL_CELLS = 3  # closing window: fills misclassified cells up to about 2 cells wide
+
+
+@njit(cache=True)
+def _closing_at(probs: np.ndarray, weight: np.ndarray, k: int, i: int, j: int, h: int) -> float:
+    """The grey closing (max over a (2h+1)^2 window, then min over one) of label k's layer
+    at cell (i, j), unseen cells and those beyond the grid 0: the numpy sliding-window
+    closing of the 4h+1 patch around it, in one pass (max and min are exact: the same
+    float32 value; a NaN anywhere gives NaN, as numpy's reductions do)."""
+    rows, cols = weight.shape
+    zero = np.float32(0.0)
+    best = np.float32(np.inf)
+    for u in range(2 * h + 1):
+        for v in range(2 * h + 1):
+            top = np.float32(-np.inf)
+            for a in range(2 * h + 1):
+                r = i - 2 * h + u + a
+                for b in range(2 * h + 1):
+                    c = j - 2 * h + v + b
+                    x = (
+                        probs[r, c, k]
+                        if 0 <= r < rows and 0 <= c < cols and weight[r, c] > 0
+                        else zero
+                    )
+                    if x != x:
+                        return np.nan
+                    if x > top:
+                        top = x
+            if top < best:
+                best = top
+    return best
 
 
 class BeliefView:
@@ -40,18 +70,10 @@ class BeliefView:
         """The closing of label k's layer (unseen cells 0) at cell (i, j), from the cells
         around it only: a view lives for one frame, and closing the whole grid per view cost
         more than every lookup of a flight together."""
-        grid, h = self.grid, HOLE_FILL_CELLS // 2
+        grid = self.grid
         if not grid.weight[i, j] > 0:
             return 0.0
-        r0, c0 = i - 2 * h, j - 2 * h
-        size = 4 * h + 1
-        patch = np.zeros((size, size), np.float32)
-        a, b = max(r0, 0), min(i + 2 * h + 1, grid.spec.rows)
-        c, d = max(c0, 0), min(j + 2 * h + 1, grid.spec.cols)
-        known = grid.weight[a:b, c:d] > 0
-        patch[a - r0 : b - r0, c - c0 : d - c0] = np.where(known, grid.probs[a:b, c:d, k], 0.0)
-        dilated = sliding_window_view(patch, (2 * h + 1, 2 * h + 1)).max(axis=(2, 3))
-        return float(dilated.min())
+        return float(_closing_at(grid.probs, grid.weight, k, i, j, HOLE_FILL_CELLS // 2))
 
     def dist_o_m(self, north_m: float, east_m: float) -> float:
         return self.costmap.dist_o_point(north_m, east_m)

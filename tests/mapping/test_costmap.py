@@ -184,6 +184,48 @@ def test_belief_view_fills_misread_cells_and_keeps_the_band_width() -> None:
         assert at(i, j) == pytest.approx(ref[i, j]), (i, j)
 
 
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_the_views_closing_is_the_patch_closing_at_every_cell_bit_for_bit(seed: int) -> None:
+    """`label_probability` (one compiled pass per lookup) is, at every cell of the grid,
+    edges and unseen cells included, the closing of the 5x5 patch around the cell that numpy
+    computed before (max then min over 3x3 sliding windows); and the many-point read agrees."""
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    from agent.mapping.view import HOLE_FILL_CELLS, BeliefView
+
+    rng = np.random.default_rng(seed)
+    spec = GridSpec(origin_n_m=-1.0, origin_e_m=-2.0, resolution_m=0.25, rows=9, cols=12)
+    g = SemanticGrid(spec, LABELS)
+    g.probs[:] = rng.random(g.probs.shape, dtype=np.float32)
+    g.weight[:] = np.where(rng.random(spec.shape) < 0.7, rng.random(spec.shape) + 0.1, 0.0)
+    view = BeliefView(build_costmap(spec, g.probs, g.known, params("normal")), g, stops=[])
+    h = HOLE_FILL_CELLS // 2
+    k = g.index("sidewalk")
+
+    def numpy_closing(i: int, j: int) -> float:
+        if not g.weight[i, j] > 0:
+            return 0.0
+        r0, c0 = i - 2 * h, j - 2 * h
+        patch = np.zeros((4 * h + 1, 4 * h + 1), np.float32)
+        a, b = max(r0, 0), min(i + 2 * h + 1, spec.rows)
+        c, d = max(c0, 0), min(j + 2 * h + 1, spec.cols)
+        patch[a - r0 : b - r0, c - c0 : d - c0] = np.where(
+            g.weight[a:b, c:d] > 0, g.probs[a:b, c:d, k], 0.0
+        )
+        return float(sliding_window_view(patch, (2 * h + 1, 2 * h + 1)).max(axis=(2, 3)).min())
+
+    ii, jj = np.mgrid[0 : spec.rows, 0 : spec.cols]
+    north = spec.origin_n_m + (ii.ravel() + 0.5) * spec.resolution_m
+    east = spec.origin_e_m + (jj.ravel() + 0.5) * spec.resolution_m
+    many = view.label_probability_many("sidewalk", north, east)
+    for n, (i, j) in enumerate(zip(ii.ravel(), jj.ravel(), strict=True)):
+        got = view.label_probability("sidewalk", float(north[n]), float(east[n]))
+        assert got == numpy_closing(int(i), int(j)), (i, j)
+        if g.weight[i, j] > 0:
+            assert many[n] == got, (i, j)
+
+
 @settings(max_examples=300, deadline=None)
 @given(
     st.integers(0, 2**31 - 1),
