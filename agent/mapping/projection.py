@@ -53,6 +53,20 @@ def _footprint_window(
     return Window(max(0, i0), min(grid.rows, i1), max(0, j0), min(grid.cols, j1))
 
 
+def window_pixels(
+    M: np.ndarray, jj: np.ndarray, ii: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(u, v, depth) of window cells (col `jj`, row `ii`) under the homography `M`: the
+    image pixel of each and its homogeneous depth (> 0 in front of the camera). Row by row
+    of M, what `einsum("ab,bhw->ahw", M, stack([jj, ii, 1]))` gave, bit for bit, without
+    building and summing the (3, h, w) stack."""
+    depth = M[2, 0] * jj + M[2, 1] * ii + M[2, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = (M[0, 0] * jj + M[0, 1] * ii + M[0, 2]) / depth
+        v = (M[1, 0] * jj + M[1, 1] * ii + M[1, 2]) / depth
+    return u, v, depth
+
+
 def project_frame(
     probs: np.ndarray,
     intr: Intrinsics,
@@ -98,10 +112,7 @@ def project_frame(
         out[:, :, k : k + 4] = warped.reshape(h, w, -1)
     # which cells were seen: in front of the camera, inside the image, within range
     jj, ii = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
-    uvw = np.einsum("ab,bhw->ahw", M, np.stack([jj, ii, np.ones_like(jj)]))
-    depth = uvw[2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u, v = uvw[0] / depth, uvw[1] / depth
+    u, v, depth = window_pixels(M, jj, ii)
     _, c = camera_in_ned(mount, pose)
     north = grid.origin_n_m + (win.i0 + ii + 0.5) * grid.resolution_m
     east = grid.origin_e_m + (win.j0 + jj + 0.5) * grid.resolution_m

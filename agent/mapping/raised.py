@@ -14,7 +14,7 @@ from numba import njit
 
 from .camera_model import Intrinsics, Mount, Pose, ground_to_image, image_to_ground
 from .grid import GridSpec, Window
-from .projection import Observation
+from .projection import Observation, window_pixels
 
 MIN_BLOB_PX = 12
 CUT_BLOB_SLACK_M = 1.5  # around a blob cut by the border: no evidence either way
@@ -81,12 +81,10 @@ def seen_at_height(
     jj, ii = np.meshgrid(
         np.arange(win.j1 - win.j0, dtype=np.float64), np.arange(win.i1 - win.i0, dtype=np.float64)
     )
-    uvw = np.einsum("ab,bhw->ahw", M, np.stack([jj, ii, np.ones_like(jj)]))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u, v = uvw[0] / uvw[2], uvw[1] / uvw[2]
+    u, v, depth = window_pixels(M, jj, ii)
     m = margin_px
     return np.asarray(
-        (uvw[2] > 1e-6)
+        (depth > 1e-6)
         & (u >= m)
         & (u <= intr.width_px - 1 - m)
         & (v >= m)

@@ -16,7 +16,9 @@ HOLE_FILL_CELLS = 3  # closing window: fills misclassified cells up to about 2 c
 
 
 @njit(cache=True)
-def _closing_at(probs: np.ndarray, weight: np.ndarray, k: int, i: int, j: int, h: int) -> float:
+def _closing_at(
+    probs: np.ndarray, weight: np.ndarray, k: int, i: int, j: int, h: int
+) -> np.float32:
     """The grey closing (max over a (2h+1)^2 window, then min over one) of label k's layer
     at cell (i, j), unseen cells and those beyond the grid 0: the numpy sliding-window
     closing of the 4h+1 patch around it, in one pass (max and min are exact: the same
@@ -37,7 +39,7 @@ def _closing_at(probs: np.ndarray, weight: np.ndarray, k: int, i: int, j: int, h
                         else zero
                     )
                     if x != x:
-                        return np.nan
+                        return np.float32(np.nan)
                     if x > top:
                         top = x
             if top < best:

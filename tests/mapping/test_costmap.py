@@ -224,6 +224,10 @@ def test_the_views_closing_is_the_patch_closing_at_every_cell_bit_for_bit(seed: 
         assert got == numpy_closing(int(i), int(j)), (i, j)
         if g.weight[i, j] > 0:
             assert many[n] == got, (i, j)
+    i, j = np.argwhere(g.weight > 0)[0]  # a NaN in a seen cell: NaN, as numpy's max gave
+    g.probs[i, j, k] = np.nan
+    n, e = spec.origin_n_m + (i + 0.5) * 0.25, spec.origin_e_m + (j + 0.5) * 0.25
+    assert np.isnan(view.label_probability("sidewalk", n, e)) and np.isnan(numpy_closing(i, j))
 
 
 @settings(max_examples=300, deadline=None)
