@@ -8,6 +8,7 @@ This is what `safenav sim` runs; the flight record it writes is the T&E input.
 from __future__ import annotations
 
 import asyncio
+import concurrent.futures
 import json
 import time
 from collections.abc import Callable
@@ -56,22 +57,47 @@ class SimFrameFeed:
 
 class ScoredSegmenter:
     """The agent's segmenter, scored on every frame the ray-cast camera rendered against
-    that frame's truth labels (per-label IoU over the flight)."""
+    that frame's truth labels (per-label IoU over the flight).
+
+    The score is T&E, not the agent: each frame's counts are added on a worker thread (a
+    compiled pass without the GIL) while the flight goes on, in frame order; the sums are
+    integers, so the score is the same as inline. A scoring error surfaces when the score
+    is read, not as a perception failure of the flight. `close()` when the flight ends."""
 
     def __init__(self, inner: Segmenter, camera: SimCamera) -> None:
         self.inner = inner
         self.name = inner.name
         self.camera = camera
-        self.score: SegmentationScore | None = None
+        self._score: SegmentationScore | None = None
+        self._pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="score")
+        self._pending: list[concurrent.futures.Future[None]] = []
 
     def segment(self, image: np.ndarray, labels: tuple[str, ...]) -> np.ndarray:
         probs = self.inner.segment(image, labels)
         truth = self.camera.truth_of(image)
         if truth is not None:
-            if self.score is None or self.score.labels != tuple(labels):
-                self.score = SegmentationScore(tuple(labels))
-            self.score.add(probs, truth, RAY_LABELS)
+            if self._score is None or self._score.labels != tuple(labels):
+                self._wait()
+                self._score = SegmentationScore(tuple(labels))
+            probs.flags.writeable = False  # read on the worker: the agent must not write it
+            self._pending.append(self._pool.submit(self._score.add, probs, truth, RAY_LABELS))
+            if len(self._pending) > 64:  # finished ones: dropped, a failure kept to report
+                self._pending = [f for f in self._pending if not f.done() or f.exception()]
         return probs
+
+    def _wait(self) -> None:
+        pending, self._pending = self._pending, []
+        for f in pending:
+            f.result()  # re-raises a scoring error
+
+    @property
+    def score(self) -> SegmentationScore | None:
+        """The flight's score so far, once every frame handed in is counted."""
+        self._wait()
+        return self._score
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True)
 
 
 def perception_accuracy(
@@ -125,7 +151,7 @@ def write_perception(
     try:
         acc = perception_accuracy(agent, scene, seg, rules)
         (record_dir / "perception.json").write_text(json.dumps(acc, indent=2))
-    except (OSError, ValueError) as e:
+    except (OSError, ValueError, RuntimeError) as e:
         log.warning("perception accuracy not written", error=f"{type(e).__name__}: {e}")
 
 
@@ -243,10 +269,13 @@ async def fly_agent(
     )
     if setup is not None:
         setup(agent, veh)
-    async with agent:
-        outcome = await agent.run()  # the mission waits until PX4 has landed and disarmed
-    if record_dir is not None:
-        write_perception(record_dir, agent, scene, scored, rules)
+    try:
+        async with agent:
+            outcome = await agent.run()  # the mission waits until PX4 has landed and disarmed
+        if record_dir is not None:
+            write_perception(record_dir, agent, scene, scored, rules)
+    finally:
+        scored.close()
     return outcome, agent
 
 

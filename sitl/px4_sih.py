@@ -507,3 +507,4 @@ async def _fly(
             return agent.outcome
         finally:
             write_perception(out, agent, scene, scored, rules)
+            scored.close()

@@ -12,14 +12,15 @@ from numba import njit
 PRESENT = 0.5  # a pixel shows label k when p_k is the largest and at least this
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _confusion(
     probs: np.ndarray, truth: np.ndarray, code: np.ndarray, present: float, out: np.ndarray
 ) -> None:
     """Add one frame to `out[p + 1, t + 1]`: p the pixel's predicted label (the first most
     probable, as numpy's argmax picks; -1 where it is under `present` or NaN), t its true one
     (`code[truth]`; -1: none, and for a truth value outside `code`). One pass over the
-    pixels: numpy's argmax over a short last axis cost 2 ms a frame."""
+    pixels: numpy's argmax over a short last axis cost 2 ms a frame. Without the GIL: the
+    simulator scores frames on a thread beside the flight."""
     rows, cols, n = probs.shape
     for i in range(rows):
         for j in range(cols):

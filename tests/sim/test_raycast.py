@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from sitl.optics import CameraPose, Lens
 from sitl.raycast import POLE, RaycastRenderer, RenderOptions
@@ -132,3 +133,47 @@ def test_a_frame_not_wanted_leaves_the_frames_after_it_as_rendered() -> None:
         else:
             assert img is not None and np.array_equal(img, frames[k]), k
     assert some.frames == every.frames == len(poses)
+
+
+def test_the_flights_score_on_its_worker_is_the_inline_score_and_its_errors_surface() -> None:
+    """`ScoredSegmenter` counts each frame on a worker thread: the flight's score equals
+    one summed inline over the same frames, the agent cannot write into a scored frame's
+    probabilities, and a scoring error comes out when the score is read."""
+    from agent.config import load_config
+    from agent.evaluation.perception import SegmentationScore
+    from agent.mapping.camera_model import Pose
+    from agent.service import make_segmenter
+    from sitl.agent_sim import ScoredSegmenter
+    from sitl.camera_stream import SimCamera
+    from sitl.raycast import RAY_LABELS
+
+    cfg = load_config("config/agent.yaml")
+    scene = _scene()
+    poses = [Pose(3.0 + 1.5 * k, 0.5 * k, -5.0, 0.2 * k) for k in range(5)]
+    at = [0]
+    cam = SimCamera(scene, cfg.camera, lambda: poses[at[0]])
+    labels = ("grass", "sidewalk", "tree", "water", "stop_sign")
+    scored = ScoredSegmenter(make_segmenter(cfg), cam)
+    inline = SegmentationScore(labels)
+    try:
+        for k in range(len(poses)):
+            at[0] = k
+            img = cam.next_frame()
+            assert img is not None and cam.last_labels is not None
+            probs = scored.segment(img, labels)
+            inline.add(probs, cam.last_labels, RAY_LABELS)
+            with pytest.raises(ValueError, match="read-only"):
+                probs[0, 0, 0] = 1.0
+        got = scored.score
+        assert got is not None and got.frames == inline.frames == len(poses)
+        for a, b in ((got.inter, inline.inter), (got.union, inline.union)):
+            assert np.array_equal(a, b)
+        assert got.iou() == inline.iou()
+        cam.truth_of = lambda image: np.zeros((3, 3), np.uint8)  # type: ignore[method-assign]
+        img = cam.next_frame()
+        assert img is not None
+        scored.segment(img, labels)  # handed in without an error: it comes when counted
+    finally:
+        scored.close()
+    with pytest.raises(ValueError, match="do not match truth"):
+        _ = scored.score
