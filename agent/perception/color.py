@@ -4,7 +4,7 @@ A 32x32x32 lookup table over quantised HSV holds each label's probability: with 
 colour histogram (`histogram.ColourHistogram`, from `safenav perception calibrate`) its
 P(label | colour), with the palette's ellipses as the prior where the histogram saw little
 or nothing; else a Gaussian of the normalised HSV distance to the label's palette
-colour (hue wraps around). The per-pixel lookup is one indexing operation. A small
+colour (hue wraps around). The per-pixel lookup is one compiled pass. A small
 morphological opening then removes speckle from each label.
 """
 
@@ -12,10 +12,28 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+from numba import njit
 
-from .histogram import BINS, ColourHistogram, colour_cells
+from .histogram import BINS, ColourHistogram
 from .palette import DEFAULT_PALETTE, LabelColour
 from .segmenter import SegmenterError, check_frame
+
+
+@njit(cache=True)
+def _look_up(hsv: np.ndarray, lut: np.ndarray, out: np.ndarray) -> None:
+    """out[i, j] = lut[cell of hsv[i, j]]: `histogram.colour_cells` and numpy's take in
+    one pass (the same cells: each channel's top 5 bits, hue, saturation, value)."""
+    rows, cols, _ = hsv.shape
+    n = lut.shape[1]
+    for i in range(rows):
+        for j in range(cols):
+            cell = (
+                (np.uint16(hsv[i, j, 0] >> 3) << 10)
+                | (np.uint16(hsv[i, j, 1] >> 3) << 5)
+                | np.uint16(hsv[i, j, 2] >> 3)
+            )
+            for k in range(n):
+                out[i, j, k] = lut[cell, k]
 
 
 class ColorSegmenter:
@@ -83,7 +101,9 @@ class ColorSegmenter:
     def segment(self, frame_bgr: np.ndarray, labels: tuple[str, ...]) -> np.ndarray:
         frame = check_frame(frame_bgr)
         lut = self._lut_by_cell(tuple(labels))
-        probs = np.take(lut, colour_cells(frame), axis=0)  # (H, W, n)
+        hsv = np.asarray(cv2.cvtColor(frame, cv2.COLOR_BGR2HSV_FULL), np.uint8)
+        probs = np.empty((*hsv.shape[:2], lut.shape[1]), np.float32)
+        _look_up(hsv, lut, probs)  # (H, W, n): lut[colour_cells(frame)], in one pass
         if self.kernel is not None:  # OpenCV opens each channel on its own, all in one call
             opened = cv2.morphologyEx(probs, cv2.MORPH_OPEN, self.kernel)
             probs = opened.reshape(probs.shape)

@@ -38,6 +38,25 @@ def test_colour_segmenter_finds_each_label():
         assert (band.argmax(axis=2) == k).mean() > 0.95, LABELS[k]
 
 
+def test_colour_lookup_is_the_table_at_each_pixels_colour_cell():
+    """The segmenter's one-pass lookup is the table's row at `histogram.colour_cells` of
+    every pixel (numpy's take, as before), for random colours and every cell's corners."""
+    from agent.perception.color import _look_up
+    from agent.perception.histogram import colour_cells
+
+    seg = ColorSegmenter()
+    lut = seg._lut_by_cell(LABELS)
+    rng = np.random.default_rng(7)
+    corners = np.array(
+        [[[h, s, v] for s in (0, 7, 8, 255) for v in (0, 248, 255)] for h in (0, 7, 8, 255)]
+    )
+    for frame in (rng.integers(0, 256, (61, 47, 3), dtype=np.uint8), corners.astype(np.uint8)):
+        hsv = np.asarray(cv2.cvtColor(frame, cv2.COLOR_BGR2HSV_FULL), np.uint8)
+        got = np.empty((*frame.shape[:2], len(LABELS)), np.float32)
+        _look_up(hsv, lut, got)
+        assert np.array_equal(got, np.take(lut, colour_cells(frame), axis=0))
+
+
 def test_colour_segmenter_rejects_unknown_labels_and_bad_frames():
     seg = ColorSegmenter()
     with pytest.raises(SegmenterError, match="no colour"):
