@@ -21,6 +21,8 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Callable, Mapping
+from functools import lru_cache
+from types import CodeType
 from typing import Any
 
 import numpy as np
@@ -323,17 +325,28 @@ def _pred_expr(f: Pred, names: list[str]) -> str:
     return f"-abs({expr} - {c})"
 
 
+@lru_cache(maxsize=256)
+def _generated(
+    phi: Formula, dt: float, ranges: tuple[tuple[str, Interval], ...]
+) -> tuple[_Gen, str, CodeType]:
+    """The generator, source and code object of a formula's monitor, made once per (formula,
+    dt, ranges): a new route re-arms its rules' monitors, and generating and compiling the
+    source each time was most of a re-arm. The generator is only read after `source()`."""
+    gen = _Gen(phi, dt, dict(ranges))
+    source = gen.source()
+    return gen, source, compile(source, f"<stl monitor {phi}>", "exec")
+
+
 class CompiledMonitor:
     """The compiled form of one formula; `update(sample) -> Verdict`."""
 
     def __init__(
         self, phi: Formula, dt: float, ranges: Mapping[str, Interval], verdict_type: type
     ) -> None:
-        gen = _Gen(phi, dt, ranges)
+        gen, self.source, code = _generated(phi, dt, tuple(sorted(ranges.items())))
         self._gen = gen
-        self.source = gen.source()
         namespace: dict[str, Any] = {}
-        exec(compile(self.source, f"<stl monitor {phi}>", "exec"), namespace)
+        exec(code, namespace)
         self._ring: deque[tuple[float, ...]] = deque(maxlen=gen.h_max + 1)
         update, state = namespace["factory"](
             INF, math.nan, deque, SignalError, verdict_type, self._ring, self._folds(gen)
