@@ -53,6 +53,10 @@ class Update:
 PX4_TELEMETRY_STD = (0.05, 0.2)
 
 
+_EYE6 = np.eye(6)
+_EYE6.setflags(write=False)
+
+
 class StateEstimator:
     """`update(sample)` folds in a telemetry sample; `predict_at(t)` extrapolates."""
 
@@ -88,8 +92,8 @@ class StateEstimator:
 
     @staticmethod
     def _F(dt: float) -> np.ndarray:
-        F = np.eye(6)
-        F[0:3, 3:6] = dt * np.eye(3)
+        F = _EYE6.copy()  # what eye(6) with dt * eye(3) in the top right gave, built cheaper
+        F[0, 3] = F[1, 4] = F[2, 5] = dt
         return F
 
     def _Q(self, dt: float) -> np.ndarray:
