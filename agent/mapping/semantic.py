@@ -4,9 +4,10 @@ Fusion is a confidence-weighted average per cell: each observation adds weight `
 cell's old weight first decays by exp(-decay_per_s * dt) (so moving things fade) and is capped
 (so old evidence cannot freeze a cell). Unobserved cells have weight 0: unknown.
 
-Copy on write: an update replaces the arrays instead of writing into them, so a `snapshot()`
-(O(1): it shares the arrays of the moment) never changes; the planner and the re-screening
-work on snapshots while perception keeps fusing frames.
+Copy on write: after a `snapshot()` (O(1): it shares the arrays of the moment) an update
+replaces the arrays instead of writing into them, so a snapshot never changes; the planner
+and the re-screening work on snapshots while perception keeps fusing frames. A grid no
+snapshot shares (a raised label's own grid) is updated in place.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ class SemanticGrid:
         self.probs = np.zeros((spec.rows, spec.cols, len(labels)), np.float32)
         self.weight = np.zeros(spec.shape, np.float32)
         self.t_last_s: float | None = None
+        self._shared = False  # a snapshot holds the arrays: copy them before writing
 
     @property
     def known(self) -> np.ndarray:
@@ -56,8 +58,10 @@ class SemanticGrid:
         if self.t_last_s is not None and self.decay_per_s > 0:
             lam = math.exp(-self.decay_per_s * max(0.0, t_s - self.t_last_s))
         self.t_last_s = t_s
-        self.probs = self.probs.copy()  # copy on write: snapshots keep the old arrays
-        self.weight = self.weight.copy()
+        if self._shared:  # copy on write: snapshots keep the old arrays
+            self.probs = self.probs.copy()
+            self.weight = self.weight.copy()
+            self._shared = False
         sl = obs.window.slices
         W = self.weight[sl]
         P = self.probs[sl]
@@ -79,6 +83,7 @@ class SemanticGrid:
 
     def snapshot(self) -> SemanticGrid:
         """The grid as it is now, unaffected by later updates (shares the arrays)."""
+        self._shared = True
         snap = SemanticGrid.__new__(SemanticGrid)
         snap.__dict__.update(self.__dict__)
         return snap

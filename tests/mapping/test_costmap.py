@@ -99,6 +99,27 @@ def test_fusion_weights_decay_and_window():
         g.update(Observation(Window(0, 2, 0, 2), q * np.nan, np.ones((2, 2), bool)), 6.0)
 
 
+def test_a_snapshot_never_changes_and_an_unshared_grid_is_updated_in_place():
+    spec = GridSpec.square(5, 0.5, 0, 0)
+    g = SemanticGrid(spec, ("a", "b"))
+    win, valid = Window(0, 2, 0, 2), np.ones((2, 2), bool)
+    p = np.zeros((2, 2, 2), np.float32)
+    p[..., 0] = 1
+    g.update(Observation(win, p, valid), 0.0)
+    probs, weight = g.probs, g.weight
+    g.update(Observation(win, p, valid), 0.1)
+    assert g.probs is probs and g.weight is weight  # no snapshot: no copy
+    snap = g.snapshot()
+    before_p, before_w = snap.probs.copy(), snap.weight.copy()
+    q = np.zeros((2, 2, 2), np.float32)
+    q[..., 1] = 1
+    for t in (0.2, 0.3):  # the second update after the snapshot writes in place again
+        g.update(Observation(win, q, valid), t)
+    assert np.array_equal(snap.probs, before_p) and np.array_equal(snap.weight, before_w)
+    assert g.probs[0, 0, 1] > snap.probs[0, 0, 1] and g.weight[0, 0] > snap.weight[0, 0]
+    assert g.probs is not snap.probs
+
+
 def test_stop_sign_components():
     spec = GridSpec.square(10, 0.25, 0, 0)
     lab = np.zeros(spec.shape, int)
