@@ -44,9 +44,9 @@ def find_raised(
     raised_pose = dataclasses.replace(pose, down_m=pose.down_m + height_m)
     if -raised_pose.down_m <= 0.1:
         return out  # the camera is not above that height
-    mask = (prob >= PRESENT).astype(np.uint8)
-    if not mask.any():
+    if not _any_at_least(prob, PRESENT):
         return out  # most frames: no such object in view (the labelling pass is the cost)
+    mask = (prob >= PRESENT).astype(np.uint8)
     n, lab, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
     h, w = prob.shape
     for k in range(1, n):
@@ -164,16 +164,16 @@ def _blob_runs(prob: np.ndarray, present: float) -> tuple[np.ndarray, np.ndarray
     h, w = prob.shape
     bottom = np.full((h, w), -1, np.int64)
     count = 0
-    for u in range(w):
-        b = -1
-        for v in range(h - 1, -1, -1):
+    run = np.full(w, -1, np.int64)  # per column: the bottom row of the run being walked
+    for v in range(h - 1, -1, -1):  # bottom up, a row at a time (the frame's memory order)
+        for u in range(w):
             if prob[v, u] >= present:
-                if b < 0:
-                    b = v
-                bottom[v, u] = b
+                if run[u] < 0:
+                    run[u] = v
+                bottom[v, u] = run[u]
                 count += 1
             else:
-                b = -1
+                run[u] = -1
     vv, uu, bv = np.empty(count, np.int64), np.empty(count, np.int64), np.empty(count, np.int64)
     k = 0
     for v in range(h):
@@ -182,3 +182,14 @@ def _blob_runs(prob: np.ndarray, present: float) -> tuple[np.ndarray, np.ndarray
                 vv[k], uu[k], bv[k] = v, u, bottom[v, u]
                 k += 1
     return vv, uu, bv
+
+
+@njit(cache=True)
+def _any_at_least(prob: np.ndarray, present: float) -> bool:
+    """Whether some pixel of `prob` (H, W) is >= `present`, stopping at the first."""
+    h, w = prob.shape
+    for v in range(h):
+        for u in range(w):
+            if prob[v, u] >= present:
+                return True
+    return False

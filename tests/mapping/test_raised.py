@@ -148,18 +148,24 @@ def test_blob_runs_are_each_pixels_own_run_bottom_as_the_cumulative_minimum_gave
     """`_blob_runs` (one compiled pass) against the numpy form it replaced: the lowest pixel
     of each vertical run, found by a reversed cumulative minimum, for masks with several
     runs per column, runs touching the image's bottom and single-pixel runs."""
-    from agent.mapping.raised import PRESENT, _blob_runs
+    from agent.mapping.raised import PRESENT, _any_at_least, _blob_runs
 
     rng = np.random.default_rng(seed)
     h, w = rng.integers(1, 40, 2)
     prob = rng.random((h, w)).astype(np.float32) * rng.choice([0.6, 1.0, 2.0])
     prob[rng.random((h, w)) < 0.05] = np.nan  # not the label
+    if seed % 5 == 0:
+        prob[prob >= PRESENT] = 0.0  # no such object in view
     mask = prob >= PRESENT
     below = np.zeros_like(mask)
     below[:-1] = mask[1:]
     idx = np.where(mask & ~below, np.arange(h)[:, None], h)
     nearest = np.minimum(np.minimum.accumulate(idx[::-1], axis=0)[::-1], h - 1)
     vv, uu = np.nonzero(mask)
-    got_v, got_u, got_bottom = _blob_runs(prob, PRESENT)
-    assert got_v.tolist() == vv.tolist() and got_u.tolist() == uu.tolist()
-    assert got_bottom.tolist() == nearest[vv, uu].tolist()
+    # as the flight passes it: one label's channel of an (H, W, n) frame, a strided view
+    stacked = np.stack([rng.random((h, w)).astype(np.float32), prob], axis=2)
+    for frame in (prob, stacked[..., 1]):
+        got_v, got_u, got_bottom = _blob_runs(frame, PRESENT)
+        assert got_v.tolist() == vv.tolist() and got_u.tolist() == uu.tolist()
+        assert got_bottom.tolist() == nearest[vv, uu].tolist()
+        assert _any_at_least(frame, PRESENT) == bool(mask.any())
