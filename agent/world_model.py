@@ -10,6 +10,7 @@ the re-screening read it while perception fuses the next frame.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Container
 
 import numpy as np
 
@@ -61,12 +62,15 @@ class WorldModel:
         self.frames = 0
         self.set_mode(mode)
 
-    def _hidden(self, probs: np.ndarray, pose: Pose) -> np.ndarray | None:
-        """Pixels behind the near edge of a tall obstacle (`map.tall_obstacle_depth_m`)."""
+    def _hidden(
+        self, probs: np.ndarray, pose: Pose, skip: Container[int] = ()
+    ) -> np.ndarray | None:
+        """Pixels behind the near edge of a tall obstacle (`map.tall_obstacle_depth_m`); the
+        labels in `skip` (the raised ones, zero on the ground) hide nothing."""
         tall = {
             self.labels.index(lab): d
             for lab, d in self.cfg.map.tall_obstacle_depth_m.items()
-            if lab in self.labels
+            if lab in self.labels and self.labels.index(lab) not in skip
         }
         out = None
         for k, depth in tall.items():
@@ -103,9 +107,6 @@ class WorldModel:
         found = {
             k: find_raised(probs[..., k], h, self.intr, self.mount, pose) for k, h in raised.items()
         }
-        if raised:
-            probs = probs.copy()
-            probs[..., list(raised)] = 0.0  # the ground itself is none of them
         obs = project_frame(
             probs,
             self.intr,
@@ -113,7 +114,8 @@ class WorldModel:
             pose,
             self.grid,
             self.cfg.map.max_range_m,
-            hidden=self._hidden(probs, pose),
+            hidden=self._hidden(probs, pose, skip=raised),
+            zero_labels=tuple(raised),  # the ground itself is none of them
         )
         before = self._stop_cells(obs.window)
         win = self.sgrid.update(obs, t_s)

@@ -5,9 +5,11 @@ image, within range; the horizon and beyond are excluded)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
+from numba import njit
 
 from .camera_model import Intrinsics, Mount, Pose, camera_in_ned, ground_to_image, image_to_ground
 from .grid import GridSpec, Window
@@ -20,10 +22,9 @@ class Observation:
     valid: np.ndarray  # (h, w) bool
 
 
-def _footprint_window(
-    intr: Intrinsics, mount: Mount, pose: Pose, grid: GridSpec, max_range_m: float
-) -> Window:
-    w, h = intr.width_px, intr.height_px
+@lru_cache(maxsize=8)
+def _border(w: int, h: int) -> np.ndarray:
+    """(68, 2) pixels along the image's border, 17 a side (read-only, made once a size)."""
     edge = np.linspace(0, 1, 17)
     border = np.concatenate(
         [
@@ -33,7 +34,14 @@ def _footprint_window(
             np.column_stack([np.full_like(edge, w - 1), edge * (h - 1)]),
         ]
     )
-    pts = image_to_ground(intr, mount, pose, border)
+    border.setflags(write=False)
+    return border
+
+
+def _footprint_window(
+    intr: Intrinsics, mount: Mount, pose: Pose, grid: GridSpec, max_range_m: float
+) -> Window:
+    pts = image_to_ground(intr, mount, pose, _border(intr.width_px, intr.height_px))
     _, c = camera_in_ned(mount, pose)
     ok = np.isfinite(pts).all(axis=1)
     if not ok.any():
@@ -75,10 +83,13 @@ def project_frame(
     grid: GridSpec,
     max_range_m: float = 30.0,
     hidden: np.ndarray | None = None,
+    zero_labels: tuple[int, ...] = (),
 ) -> Observation:
     """Warp `probs` (H, W, n) float32 into the grid cells the camera saw; `hidden` (H, W)
     bool marks pixels whose ground is not what they show (the top of a tree seen in front of
-    the ground behind it): cells they fall on are not observed by this frame."""
+    the ground behind it): cells they fall on are not observed by this frame. The labels in
+    `zero_labels` are projected as probability 0 (what the ground is not: the raised ones),
+    without copying the frame to zero them."""
     if probs.ndim != 3 or probs.shape[:2] != (intr.height_px, intr.width_px):
         raise ValueError(
             f"probabilities must be ({intr.height_px}, {intr.width_px}, n), got {probs.shape}"
@@ -101,15 +112,22 @@ def project_frame(
     out = np.empty((h, w, n), np.float32)
     flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
     # OpenCV warps up to 4 channels at once (with more it interpolates differently): split
-    # into chunks of 4 in one mixChannels pass (numpy's strided copies took 4x as long)
-    chunks = [np.empty((*probs.shape[:2], min(4, n - k)), np.float32) for k in range(0, n, 4)]
+    # into chunks of 4, each in one compiled pass (numpy's strided copies took 7x as long,
+    # OpenCV's mixChannels 2x); a chunk of zeroed labels only is all zeros, warped or not
+    zero = np.zeros(n, np.bool_)
+    zero[list(zero_labels)] = True
     src = np.ascontiguousarray(probs)  # a no-op for the segmenters' own output
-    cv2.mixChannels([src], chunks, [c for k in range(n) for c in (k, k)])
-    for k, chunk in zip(range(0, n, 4), chunks, strict=True):
+    for k in range(0, n, 4):
+        m = min(4, n - k)
+        if zero[k : k + m].all():
+            out[:, :, k : k + m] = 0.0
+            continue
+        chunk = np.empty((*probs.shape[:2], m), np.float32)
+        _channels(src, k, zero, chunk)
         warped = cv2.warpPerspective(
             chunk, M, (w, h), flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=0
         )
-        out[:, :, k : k + 4] = warped.reshape(h, w, -1)
+        out[:, :, k : k + m] = warped.reshape(h, w, -1)
     # which cells were seen: in front of the camera, inside the image, within range
     jj, ii = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
     u, v, depth = window_pixels(M, jj, ii)
@@ -132,3 +150,13 @@ def project_frame(
         )
         valid &= seen >= 0.999
     return Observation(win, out, valid)
+
+
+@njit(cache=True)
+def _channels(src: np.ndarray, k0: int, zero: np.ndarray, dst: np.ndarray) -> None:
+    """dst (H, W, m) = src[..., k0 : k0 + m], 0 for the labels marked in `zero`."""
+    h, w, m = dst.shape
+    for i in range(h):
+        for j in range(w):
+            for c in range(m):
+                dst[i, j, c] = 0.0 if zero[k0 + c] else src[i, j, k0 + c]
