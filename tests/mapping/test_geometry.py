@@ -4,10 +4,18 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 import pytest
 
-from agent.mapping.camera_model import Intrinsics, Mount, Pose, image_to_ground, project
+from agent.mapping.camera_model import (
+    Intrinsics,
+    Mount,
+    Pose,
+    ground_to_image,
+    image_to_ground,
+    project,
+)
 from agent.mapping.grid import GridSpec
 from agent.mapping.projection import project_frame
 
@@ -74,3 +82,37 @@ def test_bad_inputs():
     # on the ground: nothing is projected (not garbage)
     obs = project_frame(np.ones((352, 352, 2), np.float32), INTR, Mount(), Pose(0, 0, 0, 0), grid)
     assert obs.window.empty
+
+
+def _warped_in_chunks_of_four(probs, mount, pose, grid, win):
+    """The window's probabilities as OpenCV's mixChannels split and warpPerspective gave."""
+    G = grid.cell_to_world() @ np.array([[1.0, 0, win.j0], [0, 1.0, win.i0], [0, 0, 1.0]])
+    M = ground_to_image(INTR, mount, pose) @ G
+    n, (h, w) = probs.shape[2], (win.i1 - win.i0, win.j1 - win.j0)
+    chunks = [np.empty((*probs.shape[:2], min(4, n - k)), np.float32) for k in range(0, n, 4)]
+    cv2.mixChannels([probs], chunks, [c for k in range(n) for c in (k, k)])
+    flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+    warped = [cv2.warpPerspective(c, M, (w, h), flags=flags).reshape(h, w, -1) for c in chunks]
+    return np.concatenate(warped, axis=2)
+
+
+@pytest.mark.parametrize("n", [2, 5, 9])
+def test_zeroed_labels_project_as_a_zeroed_frame_and_the_split_as_opencvs(n: int) -> None:
+    """`zero_labels` gives what zeroing those channels of a copy gave, bit for bit (a chunk
+    of zeroed labels only is not warped), and the compiled split into chunks of four warps
+    as OpenCV's mixChannels split did, bit for bit."""
+    grid = GridSpec.square(100, 0.25, -50, -50)
+    rng = np.random.default_rng(n)
+    probs = rng.random((352, 352, n)).astype(np.float32)
+    pose, mount = Pose(1.0, -2.0, -6.0, 0.4), Mount(pitch_deg=45)
+    full = project_frame(probs, INTR, mount, pose, grid, max_range_m=12)
+    want = _warped_in_chunks_of_four(probs, mount, pose, grid, full.window)
+    assert full.probs.tobytes() == want.tobytes()
+    for zero in [(n - 1,), (0, n - 1), tuple(range(4, n)), tuple(range(n))]:
+        zeroed = probs.copy()
+        zeroed[..., list(zero)] = 0.0
+        want = project_frame(zeroed, INTR, mount, pose, grid, max_range_m=12)
+        got = project_frame(probs, INTR, mount, pose, grid, max_range_m=12, zero_labels=zero)
+        assert got.window == want.window and np.array_equal(got.valid, want.valid)
+        assert got.probs.tobytes() == want.probs.tobytes()
+    assert full.valid.any()
