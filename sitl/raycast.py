@@ -29,6 +29,7 @@ RAY_LABELS = (*LABELS, "pole")
 POLE = RAY_LABELS.index("pole")
 NONE = 255
 FAR_M = 200.0
+_NO_NOISE = np.zeros((0, 0, 0), np.float32)
 
 
 def _dome_corners(dome: tuple[float, float, float, float]) -> np.ndarray:
@@ -73,6 +74,7 @@ class RaycastRenderer:
         self.origin = (spec.origin_n_m, spec.origin_e_m)
         self.res = spec.resolution_m
         self.objects = self._objects()
+        self._dome_boxes = [_dome_corners(d) for d in self.objects.domes]  # static: made once
         albedo = ground_albedo(scene.ground_labels, LABELS, self.res, self.rng)
         shade = dome_shadows(
             scene.ground_labels.shape, self.origin, self.res, self.objects.domes, self.sun
@@ -115,18 +117,25 @@ class RaycastRenderer:
         cam = CameraPose.of_vehicle(north_m, east_m, down_m, yaw_rad, self.pitch_deg, self.offset)
         rays, colour, labels, depth = self._ground(cam)
         reach = self._reach(cam, rays)
-        near = [d for d in self.objects.domes if self._near(cam, d[0], d[1], d[2], d[3], reach)]
-        for dome, box in zip(near, self._boxes(cam, [_dome_corners(d) for d in near]), strict=True):
+        domes = self.objects.domes
+        near = [k for k, d in enumerate(domes) if self._near(cam, *d, reach)]
+        boxes = self._boxes(cam, [self._dome_boxes[k] for k in near])
+        for k, box in zip(near, boxes, strict=True):
             if box is not None:
-                self._dome(cam, rays, dome, box, colour, labels, depth)
+                self._dome(cam, rays, domes[k], box, colour, labels, depth)
         for sign in self.objects.signs:
             self._sign(cam, rays, sign, colour, labels, depth)
-        colour *= self.sun.exposure
+        gain = np.float32(self.sun.exposure)  # in float32, as numpy 2 scaled the image by it
         if self.opt.motion_blur_s > 0:
+            colour *= gain
             colour = self._motion_blur(cam, colour, velocity_ned_m_s)
+            gain = np.float32(1.0)
+        noise = _NO_NOISE
         if self.opt.noise_std > 0:
-            colour += self._noise[int(self.rng.integers(len(self._noise)))]
-        return np.clip(colour, 0, 255).astype(np.uint8), labels
+            noise = self._noise[int(self.rng.integers(len(self._noise)))]
+        image = np.empty(colour.shape, np.uint8)
+        kernels.expose(colour, gain, noise, image)
+        return image, labels
 
     def skip(self) -> None:
         """A frame taken and not rendered: the noise draw `render` would make, so the frames
@@ -215,18 +224,19 @@ class RaycastRenderer:
         uv, front = cam.to_pixels(self.lens, np.concatenate(corners))
         uv, front = uv.reshape(len(corners), m, 2), front.reshape(len(corners), m)
         h, w = self.lens.height_px, self.lens.width_px
-        lo = np.floor(uv.min(axis=1)).astype(int) - 2
-        hi = np.ceil(uv.max(axis=1)).astype(int) + 3
+        lo = (np.floor(uv.min(axis=1)).astype(int) - 2).tolist()  # Python ints from here on:
+        hi = (np.ceil(uv.max(axis=1)).astype(int) + 3).tolist()  # numpy scalars cost more
+        some, every = front.any(axis=1).tolist(), front.all(axis=1).tolist()
         out: list[tuple[int, int, int, int] | None] = []
         for i in range(len(corners)):
-            if not front[i].any():
+            if not some[i]:
                 out.append(None)
                 continue
-            if not front[i].all():
+            if not every[i]:
                 out.append((0, h, 0, w))
                 continue
-            u0, v0, u1, v1 = max(lo[i, 0], 0), max(lo[i, 1], 0), min(hi[i, 0], w), min(hi[i, 1], h)
-            out.append(None if u0 >= u1 or v0 >= v1 else (int(v0), int(v1), int(u0), int(u1)))
+            u0, v0, u1, v1 = max(lo[i][0], 0), max(lo[i][1], 0), min(hi[i][0], w), min(hi[i][1], h)
+            out.append(None if u0 >= u1 or v0 >= v1 else (v0, v1, u0, u1))
         return out
 
     def _dome(

@@ -102,6 +102,27 @@ def test_culling_objects_out_of_view_changes_no_pixel(monkeypatch) -> None:  # t
         assert np.array_equal(la, lb) and np.array_equal(a, b)
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_the_exposure_pass_is_numpys_gain_noise_and_clip_bit_for_bit(seed: int) -> None:
+    """`raycast_kernels.expose` against the numpy it replaced, over and under the range,
+    with and without noise."""
+    from sitl.raycast_kernels import expose
+
+    rng = np.random.default_rng(seed)
+    colour = (rng.random((40, 50, 3)) * 800 - 60).astype(np.float32)
+    noise = rng.normal(0.0, 25.0, colour.shape).astype(np.float32)
+    gain = float(rng.uniform(0.4, 1.8))
+    for extra in (noise, np.zeros((0, 0, 0), np.float32)):
+        ref = colour.copy()
+        ref *= gain
+        if extra.size:
+            ref += extra
+        got = np.empty(colour.shape, np.uint8)
+        expose(colour, np.float32(gain), extra, got)
+        assert np.array_equal(got, np.clip(ref, 0, 255).astype(np.uint8))
+    assert 0 in got and 255 in got  # both clips were met
+
+
 def test_a_frame_not_wanted_leaves_the_frames_after_it_as_rendered() -> None:
     """The agent does not want frames on the ground: the camera takes them unrendered, and
     its noise draws and motion tracking advance as if rendered (a seed's record stays)."""
