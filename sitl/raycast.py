@@ -134,7 +134,7 @@ class RaycastRenderer:
         if self.opt.noise_std > 0:
             noise = self._noise[int(self.rng.integers(len(self._noise)))]
         image = np.empty(colour.shape, np.uint8)
-        kernels.expose(colour, gain, noise, image)
+        kernels.expose(np.ascontiguousarray(colour), gain, noise, image)
         return image, labels
 
     def skip(self) -> None:
@@ -226,7 +226,8 @@ class RaycastRenderer:
         h, w = self.lens.height_px, self.lens.width_px
         lo = (np.floor(uv.min(axis=1)).astype(int) - 2).tolist()  # Python ints from here on:
         hi = (np.ceil(uv.max(axis=1)).astype(int) + 3).tolist()  # numpy scalars cost more
-        some, every = front.any(axis=1).tolist(), front.all(axis=1).tolist()
+        some: list[bool] = np.any(front, axis=1).tolist()
+        every: list[bool] = np.all(front, axis=1).tolist()
         out: list[tuple[int, int, int, int] | None] = []
         for i in range(len(corners)):
             if not some[i]:

@@ -186,13 +186,14 @@ def sign(
 def expose(colour: np.ndarray, gain: np.float32, noise: np.ndarray, out: np.ndarray) -> None:
     """out (H, W, 3) uint8 = clip(colour * gain + noise, 0, 255), truncated: what numpy's
     `colour *= gain; colour += noise; clip(colour, 0, 255).astype(uint8)` gave, in float32
-    step by step, in one pass instead of four (`noise` of shape (0, 0, 0): none)."""
-    h, w, c = colour.shape
-    noisy = noise.shape[0] > 0
-    for i in range(h):
-        for j in range(w):
-            for k in range(c):
-                v = colour[i, j, k] * gain
-                if noisy:
-                    v = v + noise[i, j, k]
-                out[i, j, k] = np.uint8(min(max(v, np.float32(0.0)), np.float32(255.0)))
+    step by step, in one pass over the flat (contiguous) arrays instead of four (`noise` of
+    shape (0, 0, 0): none)."""
+    c, o = colour.reshape(-1), out.reshape(-1)
+    lo, hi = np.float32(0.0), np.float32(255.0)
+    if noise.size:
+        nz = noise.reshape(-1)
+        for i in range(c.size):
+            o[i] = np.uint8(min(max(c[i] * gain + nz[i], lo), hi))
+    else:
+        for i in range(c.size):
+            o[i] = np.uint8(min(max(c[i] * gain, lo), hi))

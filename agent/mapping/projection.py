@@ -9,7 +9,6 @@ from functools import lru_cache
 
 import cv2
 import numpy as np
-from numba import njit
 
 from .camera_model import Intrinsics, Mount, Pose, camera_in_ned, ground_to_image, image_to_ground
 from .grid import GridSpec, Window
@@ -109,25 +108,25 @@ def project_frame(
     h, w = win.i1 - win.i0, win.j1 - win.j0
     G = grid.cell_to_world() @ np.array([[1.0, 0, win.j0], [0, 1.0, win.i0], [0, 0, 1.0]])
     M = ground_to_image(intr, mount, pose) @ G  # window cell (col, row) -> image pixel
-    out = np.empty((h, w, n), np.float32)
+    out = np.zeros((h, w, n), np.float32)  # the chunks of zeroed labels stay 0
     flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
     # OpenCV warps up to 4 channels at once (with more it interpolates differently): split
-    # into chunks of 4, each in one compiled pass (numpy's strided copies took 7x as long,
-    # OpenCV's mixChannels 2x); a chunk of zeroed labels only is all zeros, warped or not
-    zero = np.zeros(n, np.bool_)
-    zero[list(zero_labels)] = True
+    # into chunks of 4 in one mixChannels pass (numpy's strided copies took 4x as long),
+    # which fills the zeroed labels with 0; a chunk of zeroed labels only is not warped
+    zero = set(zero_labels)
+    starts = [k for k in range(0, n, 4) if not zero.issuperset(range(k, min(k + 4, n)))]
+    chunks = [np.empty((*probs.shape[:2], min(4, n - k)), np.float32) for k in starts]
+    pairs = [c for k in starts for c in range(k, min(k + 4, n))]
     src = np.ascontiguousarray(probs)  # a no-op for the segmenters' own output
-    for k in range(0, n, 4):
-        m = min(4, n - k)
-        if zero[k : k + m].all():
-            out[:, :, k : k + m] = 0.0
-            continue
-        chunk = np.empty((*probs.shape[:2], m), np.float32)
-        _channels(src, k, zero, chunk)
+    if chunks:
+        cv2.mixChannels(
+            [src], chunks, [x for d, c in enumerate(pairs) for x in (-1 if c in zero else c, d)]
+        )
+    for k, chunk in zip(starts, chunks, strict=True):
         warped = cv2.warpPerspective(
             chunk, M, (w, h), flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=0
         )
-        out[:, :, k : k + m] = warped.reshape(h, w, -1)
+        out[:, :, k : k + 4] = warped.reshape(h, w, -1)
     # which cells were seen: in front of the camera, inside the image, within range
     jj, ii = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
     u, v, depth = window_pixels(M, jj, ii)
@@ -150,13 +149,3 @@ def project_frame(
         )
         valid &= seen >= 0.999
     return Observation(win, out, valid)
-
-
-@njit(cache=True)
-def _channels(src: np.ndarray, k0: int, zero: np.ndarray, dst: np.ndarray) -> None:
-    """dst (H, W, m) = src[..., k0 : k0 + m], 0 for the labels marked in `zero`."""
-    h, w, m = dst.shape
-    for i in range(h):
-        for j in range(w):
-            for c in range(m):
-                dst[i, j, c] = 0.0 if zero[k0 + c] else src[i, j, k0 + c]

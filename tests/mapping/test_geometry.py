@@ -99,8 +99,8 @@ def _warped_in_chunks_of_four(probs, mount, pose, grid, win):
 @pytest.mark.parametrize("n", [2, 5, 9])
 def test_zeroed_labels_project_as_a_zeroed_frame_and_the_split_as_opencvs(n: int) -> None:
     """`zero_labels` gives what zeroing those channels of a copy gave, bit for bit (a chunk
-    of zeroed labels only is not warped), and the compiled split into chunks of four warps
-    as OpenCV's mixChannels split did, bit for bit."""
+    of zeroed labels only is not warped), and the split into chunks of four warps
+    as OpenCV's mixChannels split into them, bit for bit."""
     grid = GridSpec.square(100, 0.25, -50, -50)
     rng = np.random.default_rng(n)
     probs = rng.random((352, 352, n)).astype(np.float32)
