@@ -343,7 +343,8 @@ class CompiledMonitor:
     def __init__(
         self, phi: Formula, dt: float, ranges: Mapping[str, Interval], verdict_type: type
     ) -> None:
-        gen, self.source, code = _generated(phi, dt, tuple(sorted(ranges.items())))
+        key = tuple(sorted((n, (float(a), float(b))) for n, (a, b) in ranges.items()))
+        gen, self.source, code = _generated(phi, dt, key)
         self._gen = gen
         namespace: dict[str, Any] = {}
         exec(code, namespace)

@@ -143,3 +143,20 @@ def test_so_far_is_worst_seen_for_always(speeds):
     for s in speeds:
         mon.update({"speed_kph": s})
     assert mon.so_far == pytest.approx(min(5 - s for s in speeds))
+
+
+def test_monitors_of_one_formula_share_its_code_and_nothing_else():
+    """The generated code is made once per (formula, dt, ranges), ranges given as lists
+    included; each monitor keeps its own state: a fresh one judges its own trace."""
+    phi = parse("G[0,1](x < 1)")
+    a = OnlineMonitor(phi, 0.1, ranges={"x": [0, 5]})
+    b = OnlineMonitor(phi, 0.1, ranges={"x": (0.0, 5.0)})
+    assert a.compiled and a._impl.source is b._impl.source  # one generation
+    for _ in range(12):
+        a.update({"x": 3.0})
+    assert a.verdict.status == "violated"
+    assert b.update({"x": 0.0}).status == "undecided" and b.samples == 1
+    with pytest.raises(SignalError, match="range"):
+        b.update({"x": 6.0})  # the declared range is in the shared code
+    c = OnlineMonitor(phi, 0.2, ranges={"x": (0.0, 5.0)})  # another dt: its own code
+    assert [c.update({"x": 0.0}).status for _ in range(6)][-2:] == ["undecided", "satisfied"]
