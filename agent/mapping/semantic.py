@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from .grid import GridSpec, Window
 from .projection import Observation
@@ -63,14 +64,11 @@ class SemanticGrid:
             self.weight = self.weight.copy()
             self._shared = False
         sl = obs.window.slices
-        W = self.weight[sl]
-        P = self.probs[sl]
-        m = obs.valid
-        w_old = W[m] * np.float32(lam)
-        w_new = np.minimum(w_old + np.float32(weight), np.float32(self.max_weight))
-        alpha = (np.float32(weight) / (w_old + np.float32(weight)))[:, None]
-        P[m] = P[m] * (1 - alpha) + np.clip(obs.probs[m], 0, 1) * alpha
-        W[m] = w_new
+        f32 = np.float32
+        _fold(
+            self.probs[sl], self.weight[sl], obs.probs, obs.valid, f32(lam), f32(weight),
+            f32(self.max_weight),
+        )  # fmt: skip
         return obs.window
 
     def set_truth(self, label_index: np.ndarray) -> None:
@@ -93,3 +91,32 @@ class SemanticGrid:
         if not (0 <= i < self.spec.rows and 0 <= j < self.spec.cols):
             return np.zeros(len(self.labels), np.float32)
         return self.probs[i, j].copy()
+
+
+@njit(cache=True)
+def _fold(
+    P: np.ndarray,
+    W: np.ndarray,
+    probs: np.ndarray,
+    valid: np.ndarray,
+    lam: np.float32,
+    weight: np.float32,
+    max_weight: np.float32,
+) -> None:
+    """At each valid cell of the window: the old weight decays by `lam`, the observation's
+    (clipped to [0, 1]) is averaged in with `weight`, the weight is capped. In float32 step
+    by step, what the masked numpy form did (bit for bit), in one pass over the window."""
+    h, w, n = probs.shape
+    one, zero = np.float32(1.0), np.float32(0.0)
+    for i in range(h):
+        for j in range(w):
+            if not valid[i, j]:
+                continue
+            w_old = W[i, j] * lam
+            total = w_old + weight
+            alpha = weight / total
+            W[i, j] = min(total, max_weight)
+            keep = one - alpha
+            for k in range(n):
+                x = min(max(probs[i, j, k], zero), one)
+                P[i, j, k] = P[i, j, k] * keep + x * alpha

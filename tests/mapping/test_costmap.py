@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -97,6 +99,46 @@ def test_fusion_weights_decay_and_window():
     assert g.probs[0, 0, 1] > 0.95
     with pytest.raises(ValueError, match="non-finite"):
         g.update(Observation(Window(0, 2, 0, 2), q * np.nan, np.ones((2, 2), bool)), 6.0)
+
+
+def _masked_fold(g: SemanticGrid, obs: Observation, lam: float, weight: float) -> None:
+    """The masked numpy update `SemanticGrid.update` made before its compiled pass."""
+    sl = obs.window.slices
+    W, P, m = g.weight[sl], g.probs[sl], obs.valid
+    w_old = W[m] * np.float32(lam)
+    w_new = np.minimum(w_old + np.float32(weight), np.float32(g.max_weight))
+    alpha = (np.float32(weight) / (w_old + np.float32(weight)))[:, None]
+    P[m] = P[m] * (1 - alpha) + np.clip(obs.probs[m], 0, 1) * alpha
+    W[m] = w_new
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_the_compiled_fusion_is_the_masked_numpy_update_bit_for_bit(seed: int) -> None:
+    """Random windows, masks, weights, decay and probabilities outside [0, 1] (clipped),
+    over enough updates that weights reach their cap."""
+    rng = np.random.default_rng(seed)
+    spec = GridSpec.square(6, 0.25, 0, 0)
+    n = int(rng.integers(1, 6))
+    decay = float(rng.choice([0.0, 0.3]))
+    got = SemanticGrid(spec, tuple("abcde"[:n]), decay_per_s=decay, max_weight=6.0)
+    want = SemanticGrid(spec, tuple("abcde"[:n]), decay_per_s=decay, max_weight=6.0)
+    t_last = None
+    for step in range(40):
+        i0, j0 = (int(x) for x in rng.integers(0, 12, 2))
+        win = Window(i0, i0 + int(rng.integers(1, 12)), j0, j0 + int(rng.integers(1, 12)))
+        shape = (win.i1 - win.i0, win.j1 - win.j0)
+        probs = (rng.random((*shape, n)) * 1.4 - 0.2).astype(np.float32)
+        valid = rng.random(shape) < 0.7
+        weight, t = float(rng.uniform(0.2, 2.0)), step * 0.2
+        lam = 1.0 if t_last is None or decay == 0 else math.exp(-decay * (t - t_last))
+        if not valid.any():
+            continue
+        t_last = t
+        got.update(Observation(win, probs, valid), t, weight)
+        _masked_fold(want, Observation(win, probs, valid), lam, weight)
+    assert got.probs.tobytes() == want.probs.tobytes()
+    assert got.weight.tobytes() == want.weight.tobytes()
+    assert (got.weight == 6.0).any() and got.probs.min() >= 0 and got.probs.max() <= 1
 
 
 def test_a_snapshot_never_changes_and_an_unshared_grid_is_updated_in_place():
