@@ -4,11 +4,13 @@ image, within range; the horizon and beyond are excluded)."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
 import cv2
 import numpy as np
+from numba import njit
 
 from .camera_model import Intrinsics, Mount, Pose, camera_in_ned, ground_to_image, image_to_ground
 from .grid import GridSpec, Window
@@ -58,20 +60,6 @@ def _footprint_window(
     j0 = int(np.floor((lo[1] - grid.origin_e_m) / r))
     j1 = int(np.ceil((hi[1] - grid.origin_e_m) / r)) + 1
     return Window(max(0, i0), min(grid.rows, i1), max(0, j0), min(grid.cols, j1))
-
-
-def window_pixels(
-    M: np.ndarray, jj: np.ndarray, ii: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(u, v, depth) of window cells (col `jj`, row `ii`) under the homography `M`: the
-    image pixel of each and its homogeneous depth (> 0 in front of the camera). Row by row
-    of M, what `einsum("ab,bhw->ahw", M, stack([jj, ii, 1]))` gave, bit for bit, without
-    building and summing the (3, h, w) stack."""
-    depth = M[2, 0] * jj + M[2, 1] * ii + M[2, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = (M[0, 0] * jj + M[0, 1] * ii + M[0, 2]) / depth
-        v = (M[1, 0] * jj + M[1, 1] * ii + M[1, 2]) / depth
-    return u, v, depth
 
 
 def project_frame(
@@ -128,20 +116,12 @@ def project_frame(
         )
         out[:, :, k : k + 4] = warped.reshape(h, w, -1)
     # which cells were seen: in front of the camera, inside the image, within range
-    jj, ii = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
-    u, v, depth = window_pixels(M, jj, ii)
     _, c = camera_in_ned(mount, pose)
-    north = grid.origin_n_m + (win.i0 + ii + 0.5) * grid.resolution_m
-    east = grid.origin_e_m + (win.j0 + jj + 0.5) * grid.resolution_m
-    rng = np.hypot(north - c[0], east - c[1])
-    valid = (
-        (depth > 1e-6)
-        & (u >= 0)
-        & (u <= intr.width_px - 1)
-        & (v >= 0)
-        & (v <= intr.height_px - 1)
-        & (rng <= max_range_m)
-    )
+    valid = np.empty((h, w), np.bool_)
+    seen_cells(
+        M, win.i0, win.j0, intr.width_px, intr.height_px, 0.0,
+        grid.origin_n_m, grid.origin_e_m, grid.resolution_m, c[0], c[1], max_range_m, valid,
+    )  # fmt: skip
     if hidden is not None and hidden.any():
         shown = np.ascontiguousarray((~hidden).astype(np.float32))
         seen = cv2.warpPerspective(
@@ -149,3 +129,31 @@ def project_frame(
         )
         valid &= seen >= 0.999
     return Observation(win, out, valid)
+
+
+@njit(cache=True, error_model="numpy")
+def seen_cells(
+    M: np.ndarray, i0: int, j0: int, width_px: int, height_px: int, margin_px: float,
+    origin_n_m: float, origin_e_m: float, res_m: float, cam_n_m: float, cam_e_m: float,
+    max_range_m: float, out: np.ndarray,
+) -> None:  # fmt: skip
+    """out (h, w): the window cells (col j, row i) whose image point under the homography
+    `M` ((u, v, 1) ~ M (j, i, 1), the third row the depth) is in front of the camera and
+    `margin_px` inside the image, and whose centre is within `max_range_m` of the camera
+    (inf: any range). Element for element the float64 numpy form it replaced (the window's
+    meshgrid through M row by row, then hypot), in one pass."""
+    h, w = out.shape
+    u_hi, v_hi = width_px - 1 - margin_px, height_px - 1 - margin_px
+    for i in range(h):
+        fi = float(i)
+        for j in range(w):
+            fj = float(j)
+            depth = M[2, 0] * fj + M[2, 1] * fi + M[2, 2]
+            u = (M[0, 0] * fj + M[0, 1] * fi + M[0, 2]) / depth
+            v = (M[1, 0] * fj + M[1, 1] * fi + M[1, 2]) / depth
+            ok = depth > 1e-6 and margin_px <= u <= u_hi and margin_px <= v <= v_hi
+            if ok and max_range_m < math.inf:
+                north = origin_n_m + (i0 + fi + 0.5) * res_m
+                east = origin_e_m + (j0 + fj + 0.5) * res_m
+                ok = math.hypot(north - cam_n_m, east - cam_e_m) <= max_range_m
+            out[i, j] = ok

@@ -7,6 +7,7 @@ away and move as the vehicle moves."""
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import cv2
 import numpy as np
@@ -14,7 +15,7 @@ from numba import njit
 
 from .camera_model import Intrinsics, Mount, Pose, ground_to_image, image_to_ground
 from .grid import GridSpec, Window
-from .projection import Observation, window_pixels
+from .projection import Observation, seen_cells
 
 MIN_BLOB_PX = 12
 CUT_BLOB_SLACK_M = 1.5  # around a blob cut by the border: no evidence either way
@@ -78,18 +79,12 @@ def seen_at_height(
         return np.zeros((max(win.i1 - win.i0, 0), max(win.j1 - win.j0, 0)), bool)
     G = grid.cell_to_world() @ np.array([[1.0, 0, win.j0], [0, 1.0, win.i0], [0, 0, 1.0]])
     M = ground_to_image(intr, mount, raised_pose) @ G
-    jj, ii = np.meshgrid(
-        np.arange(win.j1 - win.j0, dtype=np.float64), np.arange(win.i1 - win.i0, dtype=np.float64)
-    )
-    u, v, depth = window_pixels(M, jj, ii)
-    m = margin_px
-    return np.asarray(
-        (depth > 1e-6)
-        & (u >= m)
-        & (u <= intr.width_px - 1 - m)
-        & (v >= m)
-        & (v <= intr.height_px - 1 - m)
-    )
+    out = np.empty((win.i1 - win.i0, win.j1 - win.j0), np.bool_)
+    seen_cells(
+        M, win.i0, win.j0, intr.width_px, intr.height_px, float(margin_px),
+        grid.origin_n_m, grid.origin_e_m, grid.resolution_m, 0.0, 0.0, math.inf, out,
+    )  # fmt: skip
+    return out
 
 
 def raised_observation(

@@ -116,3 +116,58 @@ def test_zeroed_labels_project_as_a_zeroed_frame_and_the_split_as_opencvs(n: int
         assert got.window == want.window and np.array_equal(got.valid, want.valid)
         assert got.probs.tobytes() == want.probs.tobytes()
     assert full.valid.any()
+
+
+def _seen_by_numpy(M, win, grid, margin, centre, max_range_m, intr):
+    """The numpy form `seen_cells` replaced: the window's meshgrid through M, then hypot."""
+    jj, ii = np.meshgrid(
+        np.arange(win.j1 - win.j0, dtype=np.float64), np.arange(win.i1 - win.i0, dtype=np.float64)
+    )
+    depth = M[2, 0] * jj + M[2, 1] * ii + M[2, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = (M[0, 0] * jj + M[0, 1] * ii + M[0, 2]) / depth
+        v = (M[1, 0] * jj + M[1, 1] * ii + M[1, 2]) / depth
+    north = grid.origin_n_m + (win.i0 + ii + 0.5) * grid.resolution_m
+    east = grid.origin_e_m + (win.j0 + jj + 0.5) * grid.resolution_m
+    return (
+        (depth > 1e-6)
+        & (u >= margin)
+        & (u <= intr.width_px - 1 - margin)
+        & (v >= margin)
+        & (v <= intr.height_px - 1 - margin)
+        & (np.hypot(north - centre[0], east - centre[1]) <= max_range_m)
+    )
+
+
+def test_seen_cells_are_the_numpy_masks_bit_for_bit() -> None:
+    """Random poses (looking down to past the horizon), windows about the camera, margins
+    and ranges; most windows hold cells seen and cells not."""
+    mixed = [_seen_cells_case(seed) for seed in range(40)]
+    assert sum(mixed) >= 20
+
+
+def _seen_cells_case(seed: int) -> bool:
+    from agent.mapping.camera_model import camera_in_ned
+    from agent.mapping.grid import Window
+    from agent.mapping.projection import seen_cells
+
+    rng = np.random.default_rng(seed)
+    grid = GridSpec.square(100, 0.25, -50, -50)
+    mount = Mount(pitch_deg=float(rng.uniform(-10, 90)))
+    pose = Pose(*rng.uniform(-20, 20, 2), -float(rng.uniform(0.5, 12)), float(rng.uniform(-4, 4)))
+    ci, cj = grid.cell_of(pose.north_m, pose.east_m)  # a window about the camera
+    i0, j0 = ci - int(rng.integers(0, 60)), cj - int(rng.integers(0, 60))
+    win = Window(i0, i0 + int(rng.integers(1, 120)), j0, j0 + int(rng.integers(1, 120)))
+    G = grid.cell_to_world() @ np.array([[1.0, 0, win.j0], [0, 1.0, win.i0], [0, 0, 1.0]])
+    intr = Intrinsics(320, 200, 260.0, 250.0, 150.0, 110.0)  # not square: width is not height
+    M = ground_to_image(intr, mount, pose) @ G
+    _, c = camera_in_ned(mount, pose)
+    margin, max_range = float(rng.choice([0.0, 2.0])), float(rng.choice([12.0, 30.0, np.inf]))
+    got = np.empty((win.i1 - win.i0, win.j1 - win.j0), np.bool_)
+    seen_cells(
+        M, win.i0, win.j0, intr.width_px, intr.height_px, margin,
+        grid.origin_n_m, grid.origin_e_m, grid.resolution_m, c[0], c[1], max_range, got,
+    )  # fmt: skip
+    want = _seen_by_numpy(M, win, grid, margin, c, max_range, intr)
+    assert np.array_equal(got, want)
+    return bool(want.any() and not want.all())
