@@ -138,7 +138,8 @@ class WorldModel:
 
     def _stop_cells(self, win: Window) -> np.ndarray:
         sl = win.slices
-        return stop_sign_cells(self.sgrid.probs[sl], self.sgrid.known[sl], self.labels)
+        known = self.sgrid.weight[sl] > 0  # `known` of the window only, not the whole grid
+        return stop_sign_cells(self.sgrid.probs[sl], known, self.labels)
 
     def snapshot(self) -> dict[str, np.ndarray]:
         """Arrays for the flight record (cost map, labels, what was seen)."""

@@ -102,8 +102,8 @@ def raised_observation(
     h, w = max(win.i1 - win.i0, 0), max(win.j1 - win.j0, 0)
     probs = np.zeros((h, w, 1), np.float32)
     valid = seen.copy()
-    if win.empty:
-        return Observation(win, probs, valid)
+    if win.empty or not found:
+        return Observation(win, probs, valid)  # most frames: none found, seen is the evidence
     ii, jj = np.mgrid[win.i0 : win.i1, win.j0 : win.j1]
     north = grid.origin_n_m + (ii + 0.5) * grid.resolution_m
     east = grid.origin_e_m + (jj + 0.5) * grid.resolution_m
