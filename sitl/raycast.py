@@ -74,7 +74,12 @@ class RaycastRenderer:
         self.origin = (spec.origin_n_m, spec.origin_e_m)
         self.res = spec.resolution_m
         self.objects = self._objects()
-        self._dome_boxes = [_dome_corners(d) for d in self.objects.domes]  # static: made once
+        # static: the domes and their boxes' corners as arrays, made once
+        self._domes = np.array(self.objects.domes, np.float64).reshape(-1, 4)
+        self._dome_corners = np.array([_dome_corners(d) for d in self.objects.domes]).reshape(
+            -1, 8, 3
+        )
+        self._lens = np.array([lens.fx_px, lens.fy_px, lens.cx_px, lens.cy_px, lens.k1, lens.k2])
         albedo = ground_albedo(scene.ground_labels, LABELS, self.res, self.rng)
         shade = dome_shadows(
             scene.ground_labels.shape, self.origin, self.res, self.objects.domes, self.sun
@@ -118,11 +123,9 @@ class RaycastRenderer:
         rays, colour, labels, depth = self._ground(cam)
         reach = self._reach(cam, rays)
         domes = self.objects.domes
-        near = [k for k, d in enumerate(domes) if self._near(cam, *d, reach)]
-        boxes = self._boxes(cam, [self._dome_boxes[k] for k in near])
-        for k, box in zip(near, boxes, strict=True):
-            if box is not None:
-                self._dome(cam, rays, domes[k], box, colour, labels, depth)
+        for k, box in enumerate(self._dome_boxes_of(cam, reach).tolist()):
+            if box[0] >= 0:
+                self._dome(cam, rays, domes[k], tuple(box), colour, labels, depth)
         for sign in self.objects.signs:
             self._sign(cam, rays, sign, colour, labels, depth)
         gain = np.float32(self.sun.exposure)  # in float32, as numpy 2 scaled the image by it
@@ -190,27 +193,18 @@ class RaycastRenderer:
         t = -cam.centre_ned_m[2] / top[:, 2]
         return float(np.max(t * np.hypot(top[:, 0], top[:, 1])))
 
-    def _near(
-        self,
-        cam: CameraPose,
-        north_m: float,
-        east_m: float,
-        radius_m: float,
-        height_m: float,
-        reach_m: float,
-    ) -> bool:
-        """False for an object surely out of view: behind the camera, or beyond where the
-        image's top row meets the object's height."""
-        dn, de = north_m - cam.centre_ned_m[0], east_m - cam.centre_ned_m[1]
-        alt = -cam.centre_ned_m[2]
-        far = FAR_M if height_m >= alt else reach_m * alt / (alt - height_m)
-        if math.hypot(dn, de) - radius_m > far:
-            return False
-        fwd = math.hypot(cam.forward[0], cam.forward[1])
-        if fwd < 1e-6:
-            return True  # looking straight down: no horizontal "behind"
-        along = (dn * cam.forward[0] + de * cam.forward[1]) / fwd
-        return along > -radius_m - 2.0 * alt
+    def _dome_boxes_of(self, cam: CameraPose, reach_m: float) -> np.ndarray:
+        """(D, 4) each dome's pixel box (v0, v1, u0, u1), v0 = -1 out of view (culled:
+        behind the camera, beyond the top row's reach, or outside the image), for all domes
+        in one compiled pass (`raycast_kernels.dome_boxes`)."""
+        out = np.empty((len(self._domes), 4), np.int64)
+        kernels.dome_boxes(
+            self._domes, self._dome_corners, np.asarray(cam.centre_ned_m, np.float64),
+            np.asarray(cam.forward, np.float64), np.asarray(cam.right, np.float64),
+            np.asarray(cam.down, np.float64), self._lens, self.lens.width_px,
+            self.lens.height_px, reach_m, FAR_M, out,
+        )  # fmt: skip
+        return out
 
     def _boxes(
         self, cam: CameraPose, corners: list[np.ndarray]
@@ -224,8 +218,9 @@ class RaycastRenderer:
         uv, front = cam.to_pixels(self.lens, np.concatenate(corners))
         uv, front = uv.reshape(len(corners), m, 2), front.reshape(len(corners), m)
         h, w = self.lens.height_px, self.lens.width_px
-        lo = (np.floor(uv.min(axis=1)).astype(int) - 2).tolist()  # Python ints from here on:
-        hi = (np.ceil(uv.max(axis=1)).astype(int) + 3).tolist()  # numpy scalars cost more
+        with np.errstate(invalid="ignore"):  # behind the camera: NaN, not used below
+            lo = (np.floor(uv.min(axis=1)).astype(int) - 2).tolist()  # Python ints from here:
+            hi = (np.ceil(uv.max(axis=1)).astype(int) + 3).tolist()  # numpy scalars cost more
         some: list[bool] = np.any(front, axis=1).tolist()
         every: list[bool] = np.all(front, axis=1).tolist()
         out: list[tuple[int, int, int, int] | None] = []

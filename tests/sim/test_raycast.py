@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from sitl.optics import CameraPose, Lens
-from sitl.raycast import POLE, RaycastRenderer, RenderOptions
+from sitl.raycast import FAR_M, POLE, RaycastRenderer, RenderOptions
 from sitl.scenario import LABELS, load_scenario, scenario_path
 from sitl.world import Scene
 
@@ -86,20 +86,62 @@ def test_motion_blur_smears_the_texture_along_the_motion() -> None:
     assert grad(img, 0) / grad(img, 1) < grad(sharp, 0) / grad(sharp, 1)
 
 
+POSES = [
+    (6.0, 1.6, -5.0, 0.0),
+    (14.0, 0.8, -5.0, 0.4),
+    (17.0, -6.0, -5.0, 1.2),
+    (25.0, 2.0, -5.0, math.pi),
+    (10.0, -10.0, -5.0, -2.0),
+]
+
+
 def test_culling_objects_out_of_view_changes_no_pixel(monkeypatch) -> None:  # type: ignore[no-untyped-def]
     scene = _scene()
-    poses = [
-        (6.0, 1.6, -5.0, 0.0),
-        (14.0, 0.8, -5.0, 0.4),
-        (17.0, -6.0, -5.0, 1.2),
-        (25.0, 2.0, -5.0, math.pi),
-        (10.0, -10.0, -5.0, -2.0),
-    ]
-    fast = [RaycastRenderer(scene, LENS, 60.0, seed=0).render(*p) for p in poses]
-    monkeypatch.setattr(RaycastRenderer, "_near", lambda self, *a: True)
-    full = [RaycastRenderer(scene, LENS, 60.0, seed=0).render(*p) for p in poses]
+    fast = [RaycastRenderer(scene, LENS, 60.0, seed=0).render(*p) for p in POSES]
+    h, w = LENS.height_px, LENS.width_px
+    monkeypatch.setattr(
+        RaycastRenderer,
+        "_dome_boxes_of",
+        lambda self, cam, reach: np.tile([0, h, 0, w], (len(self._domes), 1)),
+    )
+    full = [RaycastRenderer(scene, LENS, 60.0, seed=0).render(*p) for p in POSES]
     for (a, la), (b, lb) in zip(fast, full, strict=True):
         assert np.array_equal(la, lb) and np.array_equal(a, b)
+
+
+def _near(cam, north_m, east_m, radius_m, height_m, reach_m):  # type: ignore[no-untyped-def]
+    """The Python culling test the compiled boxes replaced."""
+    dn, de = north_m - cam.centre_ned_m[0], east_m - cam.centre_ned_m[1]
+    alt = -cam.centre_ned_m[2]
+    far = FAR_M if height_m >= alt else reach_m * alt / (alt - height_m)
+    if math.hypot(dn, de) - radius_m > far:
+        return False
+    fwd = math.hypot(cam.forward[0], cam.forward[1])
+    if fwd < 1e-6:
+        return True
+    return (dn * cam.forward[0] + de * cam.forward[1]) / fwd > -radius_m - 2.0 * alt
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_the_compiled_dome_boxes_are_the_python_culling_and_boxes(seed: int) -> None:
+    """Random poses over the scene, a distorted lens: each dome's compiled box is what the
+    Python culling and `_boxes` (numpy's projection of its corners) gave."""
+    rng = np.random.default_rng(seed)
+    lens = Lens(320, 240, 260.0, 250.0, 158.0, 121.0, k1=-0.05, k2=0.01)
+    r = RaycastRenderer(_scene(), lens, float(rng.uniform(20, 90)), seed=0)
+    culled = drawn = 0
+    for _ in range(20):
+        n, e = rng.uniform(-5, 35), rng.uniform(-15, 15)
+        cam = CameraPose.of_vehicle(n, e, -rng.uniform(1, 12), rng.uniform(-4, 4), r.pitch_deg)
+        rays = cam.world_rays(r.normalised)
+        reach = r._reach(cam, rays)
+        got = r._dome_boxes_of(cam, reach).tolist()
+        for k, d in enumerate(r.objects.domes):
+            want = r._boxes(cam, [r._dome_corners[k]])[0] if _near(cam, *d, reach) else None
+            assert (got[k][0] < 0 and want is None) or tuple(got[k]) == want, (k, got[k], want)
+            culled, drawn = culled + (want is None), drawn + (want is not None)
+    assert culled > 0 and drawn > 0
+    assert len(r.objects.domes) > 0
 
 
 @pytest.mark.parametrize("seed", range(6))
