@@ -206,34 +206,19 @@ class RaycastRenderer:
         )  # fmt: skip
         return out
 
-    def _boxes(
-        self, cam: CameraPose, corners: list[np.ndarray]
-    ) -> list[tuple[int, int, int, int] | None]:
-        """Per object, the pixel box (v0, v1, u0, u1) that holds its projected corners (each
-        (8, 3) or fewer, all objects projected at once); the whole image when some are
-        behind the camera; None when the object is out of view."""
-        if not corners:
-            return []
-        m = len(corners[0])
-        uv, front = cam.to_pixels(self.lens, np.concatenate(corners))
-        uv, front = uv.reshape(len(corners), m, 2), front.reshape(len(corners), m)
-        h, w = self.lens.height_px, self.lens.width_px
-        with np.errstate(invalid="ignore"):  # behind the camera: NaN, not used below
-            lo = (np.floor(uv.min(axis=1)).astype(int) - 2).tolist()  # Python ints from here:
-            hi = (np.ceil(uv.max(axis=1)).astype(int) + 3).tolist()  # numpy scalars cost more
-        some: list[bool] = np.any(front, axis=1).tolist()
-        every: list[bool] = np.all(front, axis=1).tolist()
-        out: list[tuple[int, int, int, int] | None] = []
-        for i in range(len(corners)):
-            if not some[i]:
-                out.append(None)
-                continue
-            if not every[i]:
-                out.append((0, h, 0, w))
-                continue
-            u0, v0, u1, v1 = max(lo[i][0], 0), max(lo[i][1], 0), min(hi[i][0], w), min(hi[i][1], h)
-            out.append(None if u0 >= u1 or v0 >= v1 else (v0, v1, u0, u1))
-        return out
+    def _box(self, cam: CameraPose, corners: np.ndarray) -> tuple[int, int, int, int] | None:
+        """The pixel box (v0, v1, u0, u1) that holds an object's projected corners (M, 3);
+        the whole image when some are behind the camera; None when it is out of view
+        (`raycast_kernels.corner_box`, the pass each dome's box takes too)."""
+        out = np.empty(4, np.int64)
+        kernels.corner_box(
+            np.ascontiguousarray(corners, np.float64), np.asarray(cam.centre_ned_m, np.float64),
+            np.asarray(cam.forward, np.float64), np.asarray(cam.right, np.float64),
+            np.asarray(cam.down, np.float64), self._lens, self.lens.width_px,
+            self.lens.height_px, out,
+        )  # fmt: skip
+        v0, v1, u0, u1 = out.tolist()
+        return None if v0 < 0 else (v0, v1, u0, u1)
 
     def _dome(
         self,
@@ -287,7 +272,7 @@ class RaycastRenderer:
             [centre + a * side + np.array([0.0, 0.0, b]) for a in (-R, R) for b in (-R, R)]
             + [[n, e, 0.0]]
         )
-        box = self._boxes(cam, [corners])[0]
+        box = self._box(cam, corners)
         if box is None:
             return
         c = np.asarray(cam.centre_ned_m, np.float64)

@@ -205,6 +205,46 @@ def expose(colour: np.ndarray, gain: np.float32, noise: np.ndarray, out: np.ndar
 
 
 @njit(cache=True, error_model="numpy")
+def corner_box(
+    corners: np.ndarray, centre: np.ndarray, forward: np.ndarray, right: np.ndarray,
+    down: np.ndarray, lens: np.ndarray, width_px: int, height_px: int, out: np.ndarray,
+) -> None:  # fmt: skip
+    """The pixel box (v0, v1, u0, u1) in `out` (4,) that holds an object's `corners` (M, 3)
+    seen by the camera (centre, forward, right, down; lens (fx, fy, cx, cy, k1, k2),
+    distortion included) with a margin, clipped to the image; the whole image when some
+    corners are behind the camera; v0 = -1 when none is in front or the box misses the
+    image."""
+    out[0] = -1
+    c0, c1, c2 = centre[0], centre[1], centre[2]
+    fx, fy, cx, cy, k1, k2 = lens[0], lens[1], lens[2], lens[3], lens[4], lens[5]
+    umin, umax, vmin, vmax = math.inf, -math.inf, math.inf, -math.inf
+    front = 0
+    for q in range(corners.shape[0]):
+        d0, d1, d2 = corners[q, 0] - c0, corners[q, 1] - c1, corners[q, 2] - c2
+        z = d0 * forward[0] + d1 * forward[1] + d2 * forward[2]
+        if not z > 0:
+            continue
+        front += 1
+        x = (d0 * right[0] + d1 * right[1] + d2 * right[2]) / z
+        y = (d0 * down[0] + d1 * down[1] + d2 * down[2]) / z
+        r2 = x * x + y * y
+        g = 1.0 + k1 * r2 + k2 * r2 * r2
+        u, v = cx + fx * (x * g), cy + fy * (y * g)
+        umin, umax, vmin, vmax = min(umin, u), max(umax, u), min(vmin, v), max(vmax, v)
+    if front == 0:
+        return
+    if front < corners.shape[0]:
+        out[0], out[1], out[2], out[3] = 0, height_px, 0, width_px
+        return
+    u0 = max(math.floor(umin) - 2, 0)
+    v0 = max(math.floor(vmin) - 2, 0)
+    u1 = min(math.ceil(umax) + 3, width_px)
+    v1 = min(math.ceil(vmax) + 3, height_px)
+    if u0 < u1 and v0 < v1:
+        out[0], out[1], out[2], out[3] = v0, v1, u0, u1
+
+
+@njit(cache=True, error_model="numpy")
 def dome_boxes(
     domes: np.ndarray, corners: np.ndarray, centre: np.ndarray, forward: np.ndarray,
     right: np.ndarray, down: np.ndarray, lens: np.ndarray, width_px: int, height_px: int,
@@ -212,45 +252,17 @@ def dome_boxes(
 ) -> None:  # fmt: skip
     """Per dome (north, east, radius, height) of `domes` (D, 4): its pixel box
     (v0, v1, u0, u1) in `out` (D, 4), or v0 = -1 when it is surely out of view. Not near
-    (beyond where the image's top row, `reach_m`, meets its height, or behind the camera),
-    or none of its box's `corners` (D, 8, 3) in front of the camera: out of view; some
-    behind: the whole image; else the box of its corners' pixels (lens (fx, fy, cx, cy, k1,
-    k2) distortion included) with a margin, clipped to the image."""
-    c0, c1, c2 = centre[0], centre[1], centre[2]
-    alt = -c2
+    (beyond where the image's top row, `reach_m`, meets its height, or behind the camera):
+    out of view; else `corner_box` of its box's `corners` (D, 8, 3)."""
+    alt = -centre[2]
     fwd = math.hypot(forward[0], forward[1])
-    fx, fy, cx, cy, k1, k2 = lens[0], lens[1], lens[2], lens[3], lens[4], lens[5]
     for k in range(domes.shape[0]):
         out[k, 0] = -1
         n, e, r, hgt = domes[k, 0], domes[k, 1], domes[k, 2], domes[k, 3]
-        dn, de = n - c0, e - c1
+        dn, de = n - centre[0], e - centre[1]
         far = far_m if hgt >= alt else reach_m * alt / (alt - hgt)
         if math.hypot(dn, de) - r > far:
             continue
         if fwd >= 1e-6 and not (dn * forward[0] + de * forward[1]) / fwd > -r - 2.0 * alt:
             continue
-        umin, umax, vmin, vmax = math.inf, -math.inf, math.inf, -math.inf
-        front = 0
-        for q in range(corners.shape[1]):
-            d0, d1, d2 = corners[k, q, 0] - c0, corners[k, q, 1] - c1, corners[k, q, 2] - c2
-            z = d0 * forward[0] + d1 * forward[1] + d2 * forward[2]
-            if not z > 0:
-                continue
-            front += 1
-            x = (d0 * right[0] + d1 * right[1] + d2 * right[2]) / z
-            y = (d0 * down[0] + d1 * down[1] + d2 * down[2]) / z
-            r2 = x * x + y * y
-            g = 1.0 + k1 * r2 + k2 * r2 * r2
-            u, v = cx + fx * (x * g), cy + fy * (y * g)
-            umin, umax, vmin, vmax = min(umin, u), max(umax, u), min(vmin, v), max(vmax, v)
-        if front == 0:
-            continue
-        if front < corners.shape[1]:
-            out[k, 0], out[k, 1], out[k, 2], out[k, 3] = 0, height_px, 0, width_px
-            continue
-        u0 = max(math.floor(umin) - 2, 0)
-        v0 = max(math.floor(vmin) - 2, 0)
-        u1 = min(math.ceil(umax) + 3, width_px)
-        v1 = min(math.ceil(vmax) + 3, height_px)
-        if u0 < u1 and v0 < v1:
-            out[k, 0], out[k, 1], out[k, 2], out[k, 3] = v0, v1, u0, u1
+        corner_box(corners[k], centre, forward, right, down, lens, width_px, height_px, out[k])

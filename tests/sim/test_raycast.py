@@ -109,6 +109,22 @@ def test_culling_objects_out_of_view_changes_no_pixel(monkeypatch) -> None:  # t
         assert np.array_equal(la, lb) and np.array_equal(a, b)
 
 
+def _numpy_box(cam, lens, corners):  # type: ignore[no-untyped-def]
+    """numpy's projection of an object's corners (M, 3) to its pixel box, the form the
+    compiled `corner_box` replaced: None out of view, the whole image when some corner is
+    behind the camera."""
+    uv, front = cam.to_pixels(lens, corners)
+    if not front.any():
+        return None
+    h, w = lens.height_px, lens.width_px
+    if not front.all():
+        return (0, h, 0, w)
+    lo = (np.floor(uv.min(axis=0)).astype(int) - 2).tolist()
+    hi = (np.ceil(uv.max(axis=0)).astype(int) + 3).tolist()
+    u0, v0, u1, v1 = max(lo[0], 0), max(lo[1], 0), min(hi[0], w), min(hi[1], h)
+    return None if u0 >= u1 or v0 >= v1 else (v0, v1, u0, u1)
+
+
 def _near(cam, north_m, east_m, radius_m, height_m, reach_m):  # type: ignore[no-untyped-def]
     """The Python culling test the compiled boxes replaced."""
     dn, de = north_m - cam.centre_ned_m[0], east_m - cam.centre_ned_m[1]
@@ -125,7 +141,7 @@ def _near(cam, north_m, east_m, radius_m, height_m, reach_m):  # type: ignore[no
 @pytest.mark.parametrize("seed", range(8))
 def test_the_compiled_dome_boxes_are_the_python_culling_and_boxes(seed: int) -> None:
     """Random poses over the scene, a distorted lens: each dome's compiled box is what the
-    Python culling and `_boxes` (numpy's projection of its corners) gave."""
+    Python culling and numpy's projection of its corners gave."""
     rng = np.random.default_rng(seed)
     lens = Lens(320, 240, 260.0, 250.0, 158.0, 121.0, k1=-0.05, k2=0.01)
     r = RaycastRenderer(_scene(), lens, float(rng.uniform(20, 90)), seed=0)
@@ -137,11 +153,30 @@ def test_the_compiled_dome_boxes_are_the_python_culling_and_boxes(seed: int) -> 
         reach = r._reach(cam, rays)
         got = r._dome_boxes_of(cam, reach).tolist()
         for k, d in enumerate(r.objects.domes):
-            want = r._boxes(cam, [r._dome_corners[k]])[0] if _near(cam, *d, reach) else None
+            near = _near(cam, *d, reach)
+            want = _numpy_box(cam, lens, r._dome_corners[k]) if near else None
             assert (got[k][0] < 0 and want is None) or tuple(got[k]) == want, (k, got[k], want)
             culled, drawn = culled + (want is None), drawn + (want is not None)
     assert culled > 0 and drawn > 0
     assert len(r.objects.domes) > 0
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_a_signs_compiled_box_is_numpys_projection_of_its_corners(seed: int) -> None:
+    """Random corner sets (a plate's four and its foot) around the camera, a distorted lens:
+    the box the renderer gives is numpy's, in view, partly behind and out of view."""
+    rng = np.random.default_rng(seed)
+    lens = Lens(320, 240, 260.0, 250.0, 158.0, 121.0, k1=-0.05, k2=0.01)
+    r = RaycastRenderer(_scene(), lens, 60.0, seed=0)
+    kinds = set()
+    for _ in range(60):
+        cam = CameraPose.of_vehicle(0.0, 0.0, -5.0, rng.uniform(-4, 4), r.pitch_deg)
+        centre = rng.uniform(-12, 12, 3)
+        corners = centre + rng.uniform(-1.5, 1.5, (5, 3))
+        want = _numpy_box(cam, lens, corners)
+        assert r._box(cam, corners) == want, (corners, want)
+        kinds.add("out" if want is None else "whole" if want == (0, 240, 0, 320) else "box")
+    assert kinds == {"out", "whole", "box"}
 
 
 @pytest.mark.parametrize("seed", range(6))
