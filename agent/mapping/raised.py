@@ -13,7 +13,14 @@ import cv2
 import numpy as np
 from numba import njit
 
-from .camera_model import Intrinsics, Mount, Pose, ground_to_image, image_to_ground
+from .camera_model import (
+    Intrinsics,
+    Mount,
+    Pose,
+    camera_in_ned,
+    ground_to_image,
+    image_to_ground,
+)
 from .grid import GridSpec, Window
 from .projection import Observation, seen_cells
 
@@ -119,64 +126,51 @@ def raised_observation(
 
 
 def hidden_behind(
-    prob: np.ndarray,
-    depth_m: float,
-    intr: Intrinsics,
-    mount: Mount,
-    pose: Pose,
-    ground_ne: np.ndarray | None = None,
+    prob: np.ndarray, depth_m: float, intr: Intrinsics, mount: Mount, pose: Pose
 ) -> np.ndarray:
     """(H, W) bool: pixels of a tall obstacle's blob (`prob` >= 0.5) whose ground point lies
     more than `depth_m` beyond the nearest edge of that blob in their image column (the run
     of the label that ends lowest in the image below them, where the obstacle meets the
     ground). Projected onto the ground they would put the obstacle's top, and its shadow,
-    metres behind it; what they show is the obstacle, what is on the ground there is hidden."""
+    metres behind it; what they show is the obstacle, what is on the ground there is hidden.
+    One compiled pass (`_hidden_pixels`) projects only the blob's pixels."""
+    r_nc, c = camera_in_ned(mount, pose)
     out = np.zeros(prob.shape, bool)
-    vv, uu, bottom = _blob_runs(prob, PRESENT)  # only the blob's pixels and their runs' bottoms
-    if not len(vv):
-        return out
-    if ground_ne is None:
-        # both ends of each distance are blob pixels: project just those (a whole frame
-        # was 9 ms of the 28 this took per frame and label on 2 cores)
-        pix = np.column_stack([uu, vv]).astype(np.float64)
-        base_pix = np.column_stack([uu, bottom]).astype(np.float64)
-        pts = image_to_ground(intr, mount, pose, np.concatenate([pix, base_pix]))
-        here, base = pts[: len(vv)], pts[len(vv) :]
-    else:
-        here, base = ground_ne[vv, uu], ground_ne[bottom, uu]
-    d = here - base
-    dist = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
-    out[vv, uu] = ~(dist <= depth_m)
+    _hidden_pixels(prob, PRESENT, intr.K_inv, r_nc, c, float(depth_m), out)
     return out
 
 
-@njit(cache=True)
-def _blob_runs(prob: np.ndarray, present: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Row-major (as np.nonzero) rows, columns and run-bottom rows of the pixels with
-    `prob` >= `present`: each pixel's run is the label's vertical run through it in its
-    column, and its bottom the run's lowest pixel (one pass; the numpy form was a reversed
-    cumulative minimum over the whole frame)."""
+@njit(cache=True, error_model="numpy")  # x / 0: inf or NaN, as numpy divides
+def _hidden_pixels(
+    prob: np.ndarray, present: float, k_inv: np.ndarray, r_nc: np.ndarray, c: np.ndarray,
+    depth_m: float, out: np.ndarray,
+) -> None:  # fmt: skip
+    """`hidden_behind`'s pixels into `out`: walking each column bottom up, a run's first
+    pixel is its bottom; every pixel of the run is hidden unless its ground point
+    (`camera_model.image_to_ground`: NaN where the ray misses the ground) is within
+    `depth_m` of the bottom's."""
     h, w = prob.shape
-    bottom = np.full((h, w), -1, np.int64)
-    count = 0
-    run = np.full(w, -1, np.int64)  # per column: the bottom row of the run being walked
+    base_n, base_e = np.empty(w), np.empty(w)
+    in_run = np.zeros(w, np.bool_)
     for v in range(h - 1, -1, -1):  # bottom up, a row at a time (the frame's memory order)
         for u in range(w):
-            if prob[v, u] >= present:
-                if run[u] < 0:
-                    run[u] = v
-                bottom[v, u] = run[u]
-                count += 1
-            else:
-                run[u] = -1
-    vv, uu, bv = np.empty(count, np.int64), np.empty(count, np.int64), np.empty(count, np.int64)
-    k = 0
-    for v in range(h):
-        for u in range(w):
-            if bottom[v, u] >= 0:
-                vv[k], uu[k], bv[k] = v, u, bottom[v, u]
-                k += 1
-    return vv, uu, bv
+            if not prob[v, u] >= present:
+                in_run[u] = False
+                continue
+            # the pixel's ray in NED, K^-1 (u, v, 1) then R, as image_to_ground has it
+            x = k_inv[0, 0] * u + k_inv[0, 1] * v + k_inv[0, 2]
+            y = k_inv[1, 0] * u + k_inv[1, 1] * v + k_inv[1, 2]
+            z = k_inv[2, 0] * u + k_inv[2, 1] * v + k_inv[2, 2]
+            r0 = x * r_nc[0, 0] + y * r_nc[0, 1] + z * r_nc[0, 2]
+            r1 = x * r_nc[1, 0] + y * r_nc[1, 1] + z * r_nc[1, 2]
+            r2 = x * r_nc[2, 0] + y * r_nc[2, 1] + z * r_nc[2, 2]
+            t = -c[2] / r2
+            n, e = (c[0] + r0 * t, c[1] + r1 * t) if t > 0 else (math.nan, math.nan)
+            if not in_run[u]:
+                in_run[u] = True
+                base_n[u], base_e[u] = n, e
+            dn, de = n - base_n[u], e - base_e[u]
+            out[v, u] = not (math.sqrt(dn * dn + de * de) <= depth_m)
 
 
 @njit(cache=True)

@@ -119,53 +119,74 @@ def test_a_tall_obstacle_is_mapped_from_where_it_meets_the_ground(setup) -> None
     assert cut < 0.5 and cells > 20
 
 
-def test_hidden_behind_projects_only_the_blob_and_matches_the_whole_frame() -> None:
-    """The blob-only projection gives the same pixels as projecting the whole frame."""
+def _run_bottoms(mask: np.ndarray) -> np.ndarray:
+    """(H, W) the lowest row of each pixel's vertical run of `mask` in its column (a
+    reversed cumulative minimum over the frame; where there is no run, the bottom row)."""
+    h = mask.shape[0]
+    below = np.zeros_like(mask)
+    below[:-1] = mask[1:]
+    idx = np.where(mask & ~below, np.arange(h)[:, None], h)
+    return np.minimum(np.minimum.accumulate(idx[::-1], axis=0)[::-1], h - 1)
+
+
+@pytest.mark.parametrize("seed", range(24))
+def test_hidden_behind_is_the_whole_frames_projection_and_run_bottoms(seed: int) -> None:
+    """The compiled pass against numpy's form: every pixel projected to the ground
+    (`image_to_ground`, NaN above the horizon), each blob pixel's run bottom by a reversed
+    cumulative minimum, hidden where the two ground points are more than the depth apart
+    (or either is not on the ground). Frames with several runs per column, runs on the
+    image's bottom row, single pixels, NaN probabilities, the horizon in view, and one
+    label's channel of an (H, W, n) frame, as the flight passes it."""
     from agent.mapping.camera_model import Intrinsics, Mount, image_to_ground
+    from agent.mapping.raised import PRESENT, hidden_behind
+
+    rng = np.random.default_rng(seed)
+    h, w = (int(x) for x in rng.integers(8, 90, 2))
+    intr = Intrinsics(w, h, rng.uniform(40, 140), rng.uniform(40, 140), w / 2, h / 2)
+    mount = Mount(float(rng.uniform(10, 80)))
+    pose = Pose(*rng.uniform(-5, 5, 2), -rng.uniform(1, 8), rng.uniform(-3, 3))
+    prob = np.zeros((h, w), np.float32)
+    for _ in range(int(rng.integers(1, 6))):
+        r, c = rng.integers(0, h), rng.integers(0, w)
+        prob[r : r + rng.integers(1, h), c : c + rng.integers(1, w)] = rng.uniform(0.4, 1.0)
+    prob[rng.random((h, w)) < 0.05] = np.nan
+    prob[rng.random((h, w)) < 0.03] = 1.0
+    vv, uu = np.mgrid[0:h, 0:w]
+    uv = np.column_stack([uu.ravel(), vv.ravel()]).astype(np.float64)
+    ground = image_to_ground(intr, mount, pose, uv).reshape(h, w, 2)
+    mask = prob >= PRESENT
+    d = ground - ground[_run_bottoms(mask), uu]
+    with np.errstate(invalid="ignore"):
+        want = mask & ~(np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]) <= 2.0)
+    stacked = np.stack([rng.random((h, w)).astype(np.float32), prob], axis=2)
+    for frame in (prob, stacked[..., 1]):
+        assert np.array_equal(hidden_behind(frame, 2.0, intr, mount, pose), want)
+
+
+def test_hidden_behind_hides_the_blob_only_beyond_its_depth() -> None:
+    """A tall blob seen from above: its lower pixels stay, those far up its column (their
+    ground point metres beyond its foot) are hidden, and nothing outside it is."""
+    from agent.mapping.camera_model import Intrinsics, Mount
     from agent.mapping.raised import hidden_behind
 
     intr, mount = Intrinsics(160, 120, 140.0, 140.0, 80.0, 60.0), Mount(45.0)
-    vv, uu = np.mgrid[0:120, 0:160]
-    uv = np.column_stack([uu.ravel(), vv.ravel()]).astype(np.float64)
-    rng = np.random.default_rng(3)
-    hidden = 0
-    for _ in range(12):
-        pose = Pose(*rng.uniform(-5, 5, 2), -rng.uniform(2, 8), rng.uniform(-3, 3))
-        prob = np.zeros((120, 160))
-        for _ in range(3):
-            r, c = rng.integers(0, 110, 2)
-            prob[r : r + rng.integers(3, 60), c : c + rng.integers(3, 40)] = 1.0
-        whole = image_to_ground(intr, mount, pose, uv).reshape(120, 160, 2)
-        want = hidden_behind(prob, 2.0, intr, mount, pose, ground_ne=whole)
-        got = hidden_behind(prob, 2.0, intr, mount, pose)
-        assert np.array_equal(got, want)
-        hidden += int(got.sum())
-    assert hidden > 0  # the frames do hide pixels: the comparison is not of empty masks
+    prob = np.zeros((120, 160))
+    prob[20:110, 70:90] = 1.0
+    hid = hidden_behind(prob, 2.0, intr, mount, Pose(0.0, 0.0, -5.0, 0.0))
+    assert not hid[prob < 0.5].any()
+    assert not hid[100:110, 70:90].any() and hid[20:30, 70:90].all()
 
 
-@pytest.mark.parametrize("seed", range(30))
-def test_blob_runs_are_each_pixels_own_run_bottom_as_the_cumulative_minimum_gave(seed: int) -> None:
-    """`_blob_runs` (one compiled pass) against the numpy form it replaced: the lowest pixel
-    of each vertical run, found by a reversed cumulative minimum, for masks with several
-    runs per column, runs touching the image's bottom and single-pixel runs."""
-    from agent.mapping.raised import PRESENT, _any_at_least, _blob_runs
+@pytest.mark.parametrize("seed", range(10))
+def test_any_at_least_finds_a_present_pixel_in_a_frame_or_a_channel(seed: int) -> None:
+    from agent.mapping.raised import PRESENT, _any_at_least
 
     rng = np.random.default_rng(seed)
     h, w = rng.integers(1, 40, 2)
     prob = rng.random((h, w)).astype(np.float32) * rng.choice([0.6, 1.0, 2.0])
     prob[rng.random((h, w)) < 0.05] = np.nan  # not the label
-    if seed % 5 == 0:
+    if seed % 3 == 0:
         prob[prob >= PRESENT] = 0.0  # no such object in view
-    mask = prob >= PRESENT
-    below = np.zeros_like(mask)
-    below[:-1] = mask[1:]
-    idx = np.where(mask & ~below, np.arange(h)[:, None], h)
-    nearest = np.minimum(np.minimum.accumulate(idx[::-1], axis=0)[::-1], h - 1)
-    vv, uu = np.nonzero(mask)
-    # as the flight passes it: one label's channel of an (H, W, n) frame, a strided view
     stacked = np.stack([rng.random((h, w)).astype(np.float32), prob], axis=2)
     for frame in (prob, stacked[..., 1]):
-        got_v, got_u, got_bottom = _blob_runs(frame, PRESENT)
-        assert got_v.tolist() == vv.tolist() and got_u.tolist() == uu.tolist()
-        assert got_bottom.tolist() == nearest[vv, uu].tolist()
-        assert _any_at_least(frame, PRESENT) == bool(mask.any())
+        assert _any_at_least(frame, PRESENT) == bool((prob >= PRESENT).any())
