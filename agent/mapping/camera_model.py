@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from functools import cached_property, lru_cache
 
 import numpy as np
+from numba import njit
 
 
 @dataclass(frozen=True)
@@ -122,3 +123,22 @@ def image_to_ground(intr: Intrinsics, mount: Mount, pose: Pose, uv: np.ndarray) 
     pts = c[None, :2] + rays[:, :2] * t[:, None]
     pts[~(t > 0)] = np.nan
     return pts
+
+
+@njit(cache=True, error_model="numpy")  # x / 0: inf or NaN, as numpy divides
+def ground_point(
+    u: float, v: float, k_inv: np.ndarray, r_nc: np.ndarray, c: np.ndarray
+) -> tuple[float, float]:
+    """`image_to_ground` of one pixel (u, v), for compiled loops: K^-1 (u, v, 1) turned into
+    NED by `r_nc` and met with the ground from the camera centre `c`; (NaN, NaN) above the
+    horizon."""
+    x = k_inv[0, 0] * u + k_inv[0, 1] * v + k_inv[0, 2]
+    y = k_inv[1, 0] * u + k_inv[1, 1] * v + k_inv[1, 2]
+    z = k_inv[2, 0] * u + k_inv[2, 1] * v + k_inv[2, 2]
+    r0 = x * r_nc[0, 0] + y * r_nc[0, 1] + z * r_nc[0, 2]
+    r1 = x * r_nc[1, 0] + y * r_nc[1, 1] + z * r_nc[1, 2]
+    r2 = x * r_nc[2, 0] + y * r_nc[2, 1] + z * r_nc[2, 2]
+    t = -c[2] / r2
+    if not t > 0:
+        return math.nan, math.nan
+    return c[0] + r0 * t, c[1] + r1 * t

@@ -12,7 +12,14 @@ import cv2
 import numpy as np
 from numba import njit
 
-from .camera_model import Intrinsics, Mount, Pose, camera_in_ned, ground_to_image, image_to_ground
+from .camera_model import (
+    Intrinsics,
+    Mount,
+    Pose,
+    camera_in_ned,
+    ground_point,
+    ground_to_image,
+)
 from .grid import GridSpec, Window
 
 
@@ -42,24 +49,48 @@ def _border(w: int, h: int) -> np.ndarray:
 def _footprint_window(
     intr: Intrinsics, mount: Mount, pose: Pose, grid: GridSpec, max_range_m: float
 ) -> Window:
-    pts = image_to_ground(intr, mount, pose, _border(intr.width_px, intr.height_px))
-    _, c = camera_in_ned(mount, pose)
-    ok = np.isfinite(pts).all(axis=1)
-    if not ok.any():
+    """The grid window that holds the ground the image's border sees, its rays cut at
+    `max_range_m` (`_footprint`, compiled: numpy paid more for its dozen calls than for
+    the 68 points)."""
+    r_nc, c = camera_in_ned(mount, pose)
+    out = np.empty(4, np.int64)
+    ok = _footprint(
+        _border(intr.width_px, intr.height_px), intr.K_inv, r_nc, c, float(max_range_m),
+        float(grid.origin_n_m), float(grid.origin_e_m), float(grid.resolution_m), out,
+    )  # fmt: skip
+    if not ok:
         return Window.none()
-    pts = pts[ok]
-    # rays past the range limit (and those grazing the horizon) are cut at max_range
-    d = pts - c[None, :2]
-    dist = np.linalg.norm(d, axis=1)
-    far = dist > max_range_m
-    pts[far] = c[None, :2] + d[far] / dist[far, None] * max_range_m
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    r = grid.resolution_m
-    i0 = int(np.floor((lo[0] - grid.origin_n_m) / r))
-    i1 = int(np.ceil((hi[0] - grid.origin_n_m) / r)) + 1
-    j0 = int(np.floor((lo[1] - grid.origin_e_m) / r))
-    j1 = int(np.ceil((hi[1] - grid.origin_e_m) / r)) + 1
+    i0, i1, j0, j1 = out.tolist()
     return Window(max(0, i0), min(grid.rows, i1), max(0, j0), min(grid.cols, j1))
+
+
+@njit(cache=True)
+def _footprint(
+    border: np.ndarray, k_inv: np.ndarray, r_nc: np.ndarray, c: np.ndarray, max_range_m: float,
+    origin_n_m: float, origin_e_m: float, res_m: float, out: np.ndarray,
+) -> bool:  # fmt: skip
+    """The cells (i0, i1, j0, j1) in `out`, not yet clipped to the grid, that hold the
+    ground points of the `border` pixels (k, 2) that see the ground; a point farther than
+    `max_range_m` from the camera is cut back to that range along its ray. False when no
+    pixel sees the ground."""
+    lo_n, lo_e, hi_n, hi_e = math.inf, math.inf, -math.inf, -math.inf
+    for k in range(border.shape[0]):
+        n, e = ground_point(border[k, 0], border[k, 1], k_inv, r_nc, c)
+        if not (math.isfinite(n) and math.isfinite(e)):
+            continue
+        dn, de = n - c[0], e - c[1]
+        dist = math.sqrt(dn * dn + de * de)
+        if dist > max_range_m:
+            n, e = c[0] + dn / dist * max_range_m, c[1] + de / dist * max_range_m
+        lo_n, hi_n = min(lo_n, n), max(hi_n, n)
+        lo_e, hi_e = min(lo_e, e), max(hi_e, e)
+    if lo_n > hi_n:
+        return False
+    out[0] = math.floor((lo_n - origin_n_m) / res_m)
+    out[1] = math.ceil((hi_n - origin_n_m) / res_m) + 1
+    out[2] = math.floor((lo_e - origin_e_m) / res_m)
+    out[3] = math.ceil((hi_e - origin_e_m) / res_m) + 1
+    return True
 
 
 def project_frame(

@@ -18,6 +18,7 @@ from .camera_model import (
     Mount,
     Pose,
     camera_in_ned,
+    ground_point,
     ground_to_image,
     image_to_ground,
 )
@@ -140,14 +141,14 @@ def hidden_behind(
     return out
 
 
-@njit(cache=True, error_model="numpy")  # x / 0: inf or NaN, as numpy divides
+@njit(cache=True)
 def _hidden_pixels(
     prob: np.ndarray, present: float, k_inv: np.ndarray, r_nc: np.ndarray, c: np.ndarray,
     depth_m: float, out: np.ndarray,
 ) -> None:  # fmt: skip
     """`hidden_behind`'s pixels into `out`: walking each column bottom up, a run's first
     pixel is its bottom; every pixel of the run is hidden unless its ground point
-    (`camera_model.image_to_ground`: NaN where the ray misses the ground) is within
+    (`camera_model.ground_point`: NaN where the ray misses the ground) is within
     `depth_m` of the bottom's."""
     h, w = prob.shape
     base_n, base_e = np.empty(w), np.empty(w)
@@ -157,15 +158,7 @@ def _hidden_pixels(
             if not prob[v, u] >= present:
                 in_run[u] = False
                 continue
-            # the pixel's ray in NED, K^-1 (u, v, 1) then R, as image_to_ground has it
-            x = k_inv[0, 0] * u + k_inv[0, 1] * v + k_inv[0, 2]
-            y = k_inv[1, 0] * u + k_inv[1, 1] * v + k_inv[1, 2]
-            z = k_inv[2, 0] * u + k_inv[2, 1] * v + k_inv[2, 2]
-            r0 = x * r_nc[0, 0] + y * r_nc[0, 1] + z * r_nc[0, 2]
-            r1 = x * r_nc[1, 0] + y * r_nc[1, 1] + z * r_nc[1, 2]
-            r2 = x * r_nc[2, 0] + y * r_nc[2, 1] + z * r_nc[2, 2]
-            t = -c[2] / r2
-            n, e = (c[0] + r0 * t, c[1] + r1 * t) if t > 0 else (math.nan, math.nan)
+            n, e = ground_point(u, v, k_inv, r_nc, c)
             if not in_run[u]:
                 in_run[u] = True
                 base_n[u], base_e[u] = n, e

@@ -171,3 +171,50 @@ def _seen_cells_case(seed: int) -> bool:
     want = _seen_by_numpy(M, win, grid, margin, c, max_range, intr)
     assert np.array_equal(got, want)
     return bool(want.any() and not want.all())
+
+
+def _footprint_by_numpy(intr, mount, pose, grid, max_range_m):  # type: ignore[no-untyped-def]
+    """The numpy form `_footprint` replaced: the border's ground points, cut at the range
+    along their rays, their extent in cells."""
+    from agent.mapping.camera_model import camera_in_ned
+    from agent.mapping.grid import Window
+    from agent.mapping.projection import _border
+
+    pts = image_to_ground(intr, mount, pose, _border(intr.width_px, intr.height_px))
+    _, c = camera_in_ned(mount, pose)
+    ok = np.isfinite(pts).all(axis=1)
+    if not ok.any():
+        return Window.none()
+    pts = pts[ok]
+    d = pts - c[None, :2]
+    dist = np.linalg.norm(d, axis=1)
+    far = dist > max_range_m
+    pts[far] = c[None, :2] + d[far] / dist[far, None] * max_range_m
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    r = grid.resolution_m
+    i0 = int(np.floor((lo[0] - grid.origin_n_m) / r))
+    i1 = int(np.ceil((hi[0] - grid.origin_n_m) / r)) + 1
+    j0 = int(np.floor((lo[1] - grid.origin_e_m) / r))
+    j1 = int(np.ceil((hi[1] - grid.origin_e_m) / r)) + 1
+    return Window(max(0, i0), min(grid.rows, i1), max(0, j0), min(grid.cols, j1))
+
+
+def test_the_compiled_footprint_window_is_numpys() -> None:
+    """Random poses, from looking down to looking above the horizon (no ground: the empty
+    window), on a lens that is not square, with ranges that cut and that do not; windows
+    inside the grid and clipped by its edge."""
+    from agent.mapping.projection import _footprint_window
+
+    intr = Intrinsics(320, 200, 260.0, 250.0, 150.0, 110.0)
+    kinds = set()
+    for seed in range(200):
+        rng = np.random.default_rng(seed)
+        grid = GridSpec.square(float(rng.choice([20, 100])), 0.25, -10, -10)
+        mount = Mount(pitch_deg=float(rng.uniform(-30, 90)))
+        pose = Pose(*rng.uniform(-20, 20, 2), -float(rng.uniform(0.5, 12)), rng.uniform(-4, 4))
+        max_range = float(rng.choice([5.0, 12.0, 30.0, np.inf]))
+        want = _footprint_by_numpy(intr, mount, pose, grid, max_range)
+        assert _footprint_window(intr, mount, pose, grid, max_range) == want, seed
+        edge = want.i0 == 0 or want.j0 == 0 or want.i1 == grid.rows or want.j1 == grid.cols
+        kinds.add("none" if want.empty else "edge" if edge else "inside")
+    assert kinds == {"none", "edge", "inside"}
