@@ -103,3 +103,16 @@ def test_wilson_interval_holds_the_frequency() -> None:
         for k in (0, 1, n - 1, n):
             lo, hi = wilson(k, n)
             assert lo <= k / n <= hi  # the plot's error bars are never negative
+
+
+def test_the_lockstep_benchmark_times_the_kernel_load_and_the_machine_beside_the_flights() -> None:
+    """`safenav bench lockstep`'s result: the process's kernel load on its own, the fixed
+    workload's time before and after, and full-agent flights that reach the goal."""
+    from bench import lockstep
+
+    res = lockstep.run(runs=1)
+    assert res["kernel_load_s"] >= 0
+    assert res["machine_ms"]["before"] > 0 and res["machine_ms"]["after"] > 0
+    full = res["full_agent"]
+    assert full["reached_goal"] and len(full["wall_s"]) == 1
+    assert full["speedup"][0] == full["simulated_s"] / full["wall_s"][0]
