@@ -120,14 +120,15 @@ class RaycastRenderer:
     ) -> tuple[np.ndarray, np.ndarray]:
         """(image BGR uint8 (H, W, 3), labels uint8 (H, W)) seen from the vehicle's pose."""
         cam = CameraPose.of_vehicle(north_m, east_m, down_m, yaw_rad, self.pitch_deg, self.offset)
-        rays, colour, labels, depth = self._ground(cam)
-        reach = self._reach(cam, rays)
+        axes = self._axes(cam)
+        colour, labels, depth = self._ground(cam, axes)
+        reach = self._reach(cam, axes)
         domes = self.objects.domes
         for k, box in enumerate(self._dome_boxes_of(cam, reach).tolist()):
             if box[0] >= 0:
-                self._dome(cam, rays, domes[k], tuple(box), colour, labels, depth)
+                self._dome(cam, axes, domes[k], tuple(box), colour, labels, depth)
         for sign in self.objects.signs:
-            self._sign(cam, rays, sign, colour, labels, depth)
+            self._sign(cam, axes, sign, colour, labels, depth)
         gain = np.float32(self.sun.exposure)  # in float32, as numpy 2 scaled the image by it
         if self.opt.motion_blur_s > 0:
             colour *= gain
@@ -146,27 +147,37 @@ class RaycastRenderer:
         if self.opt.noise_std > 0:
             self.rng.integers(len(self._noise))
 
-    def _ground(self, cam: CameraPose) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The pixels' rays (H, W, 3) and what each sees of the ground or the sky: colour,
-        labels and the ray length to the ground (inf: sky, or beyond `FAR_M`)."""
+    @staticmethod
+    def _axes(cam: CameraPose) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The camera's right, down and forward axes in float32, which every pixel's ray
+        is made of (`raycast_kernels._ray`)."""
+        f32 = np.float32
+        return cam.right.astype(f32), cam.down.astype(f32), cam.forward.astype(f32)
+
+    def _rays_at(self, idx: np.ndarray, axes: tuple[np.ndarray, ...]) -> np.ndarray:
+        """(len(idx), 3) float32 rays of the flat pixels `idx`, as the kernels make them."""
+        out = np.empty((idx.size, 3), np.float32)
+        kernels.rays_of(self._x, self._y, np.ascontiguousarray(idx, np.int64), *axes, out)
+        return out
+
+    def _ground(
+        self, cam: CameraPose, axes: tuple[np.ndarray, np.ndarray, np.ndarray]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """What each pixel's ray sees of the ground or the sky: colour, labels and the ray
+        length to the ground (inf: sky, or beyond `FAR_M`)."""
         h, w = self.lens.height_px, self.lens.width_px
-        rays = np.empty((h, w, 3), np.float32)
         t = np.empty((h, w))
         mx, my = np.empty((h, w), np.float32), np.empty((h, w), np.float32)
-        f32 = np.float32
-        kernels.rays_and_ground(
+        kernels.ground_hits(
             self._x,
             self._y,
-            cam.right.astype(f32),
-            cam.down.astype(f32),
-            cam.forward.astype(f32),
+            *axes,
             np.asarray(cam.centre_ned_m, np.float64),
             self._ray_len.reshape(-1),
             FAR_M,
             float(self.origin[0]),
             float(self.origin[1]),
             float(self.res),
-            rays.reshape(-1, 3),
             t.reshape(-1),
             mx.reshape(-1),
             my.reshape(-1),
@@ -179,15 +190,16 @@ class RaycastRenderer:
         # the sky: brighter towards the horizon
         if not hit.all():
             sky = ~hit
-            up = np.clip(-rays[..., 2][sky] / self._ray_len[sky], 0, 1)[:, None]
+            down = self._rays_at(np.flatnonzero(sky), axes)[:, 2]
+            up = np.clip(-down / self._ray_len[sky], 0, 1)[:, None]
             colour[sky] = SKY_HORIZON_BGR + (SKY_TOP_BGR - SKY_HORIZON_BGR) * np.sqrt(up)
             labels[sky] = NONE
-        return rays, colour, labels, t
+        return colour, labels, t
 
-    def _reach(self, cam: CameraPose, rays: np.ndarray) -> float:
+    def _reach(self, cam: CameraPose, axes: tuple[np.ndarray, np.ndarray, np.ndarray]) -> float:
         """How far (horizontally) the image's top row reaches on the ground; `FAR_M` when it
         sees the sky."""
-        top = rays[0]
+        top = self._rays_at(np.arange(self.lens.width_px), axes)
         if (top[:, 2] <= 1e-6).any():
             return FAR_M
         t = -cam.centre_ned_m[2] / top[:, 2]
@@ -223,7 +235,7 @@ class RaycastRenderer:
     def _dome(
         self,
         cam: CameraPose,
-        rays: np.ndarray,
+        axes: tuple[np.ndarray, np.ndarray, np.ndarray],
         dome: tuple[float, float, float, float],
         box: tuple[int, int, int, int],
         colour: np.ndarray,
@@ -235,7 +247,10 @@ class RaycastRenderer:
         n, e, r, hgt = dome
         base, amp = ALBEDO_BGR["tree"]
         kernels.dome(
-            rays,
+            self._x,
+            self._y,
+            self.lens.width_px,
+            *axes,
             *box,
             np.asarray(cam.centre_ned_m, np.float64),
             float(n),
@@ -255,7 +270,7 @@ class RaycastRenderer:
     def _sign(
         self,
         cam: CameraPose,
-        rays: np.ndarray,
+        axes: tuple[np.ndarray, np.ndarray, np.ndarray],
         sign: tuple[float, float, float, float],
         colour: np.ndarray,
         labels: np.ndarray,
@@ -280,7 +295,10 @@ class RaycastRenderer:
         # colours as float32 times the light, as the plate's numpy code had them
         pole = np.asarray(ALBEDO_BGR["pole"][0], f32)
         kernels.sign(
-            rays,
+            self._x,
+            self._y,
+            self.lens.width_px,
+            *axes,
             *box,
             c,
             float(n),

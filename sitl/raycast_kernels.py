@@ -1,5 +1,6 @@
-"""Compiled per-pixel loops (numba) under the ray-cast renderer (`sitl.raycast`): the rays
-with their ground hits, and a tree dome's hits and shading inside its pixel box.
+"""Compiled per-pixel loops (numba) under the ray-cast renderer (`sitl.raycast`): the rays'
+ground hits, a tree dome's and a stop sign's hits and shading inside their pixel boxes, the
+boxes, and the exposure. A pixel's ray is made where it is used (`_ray`), never stored.
 
 They do the arithmetic the renderer's numpy code did, in the same precision step by step
 (the rays in float32, the hits in float64), so the images are the same but for a rare last
@@ -19,7 +20,37 @@ _TINY = np.float32(1e-9)  # a ray this close to level misses the ground (float32
 
 
 @njit(cache=True)
-def rays_and_ground(
+def _ray(
+    x: np.ndarray,
+    y: np.ndarray,
+    k: int,
+    right: np.ndarray,
+    down: np.ndarray,
+    forward: np.ndarray,
+) -> tuple[np.float32, np.float32, np.float32]:
+    """Pixel k's NED ray in float32, x right + y down + forward (not unit): computed where
+    it is used, the same bits every time, rather than stored (storing the (H, W, 3) rays
+    kept the ground pass from vectorising: 3.6x slower)."""
+    xk, yk = x[k], y[k]
+    return (
+        xk * right[0] + down[0] * yk + forward[0],
+        xk * right[1] + down[1] * yk + forward[1],
+        xk * right[2] + down[2] * yk + forward[2],
+    )
+
+
+@njit(cache=True)
+def rays_of(
+    x: np.ndarray, y: np.ndarray, idx: np.ndarray, right: np.ndarray, down: np.ndarray,
+    forward: np.ndarray, out: np.ndarray,
+) -> None:  # fmt: skip
+    """The rays (`_ray`) of the flat pixels `idx` into `out` (len(idx), 3)."""
+    for i in range(idx.size):
+        out[i, 0], out[i, 1], out[i, 2] = _ray(x, y, idx[i], right, down, forward)
+
+
+@njit(cache=True)
+def ground_hits(
     x: np.ndarray,
     y: np.ndarray,
     right: np.ndarray,
@@ -31,24 +62,16 @@ def rays_and_ground(
     origin_n_m: float,
     origin_e_m: float,
     res_m: float,
-    rays: np.ndarray,
     depth: np.ndarray,
     map_x: np.ndarray,
     map_y: np.ndarray,
 ) -> None:
-    """Per pixel k (flat): its NED ray `rays[k]` (float32: forward + x right + y down), the
-    ray length to the ground `depth[k]` (inf: no hit, or beyond `far_m`), and where the hit
-    falls in the ground raster (`map_x`, `map_y`, cv2.remap's pixel coordinates)."""
+    """Per pixel k (flat): the length of its ray (`_ray`) to the ground `depth[k]` (inf: no
+    hit, or beyond `far_m`), and where the hit falls in the ground raster (`map_x`,
+    `map_y`, cv2.remap's pixel coordinates)."""
     c0, c1, c2 = centre[0], centre[1], centre[2]
-    r0, r1, r2 = right[0], right[1], right[2]
-    w0, w1, w2 = down[0], down[1], down[2]
-    f0, f1, f2 = forward[0], forward[1], forward[2]
-    for k in range(x.size):  # the axes unrolled, in registers (13 % faster, the same bits)
-        xk, yk = x[k], y[k]
-        a0 = xk * r0 + w0 * yk + f0
-        a1 = xk * r1 + w1 * yk + f1
-        a2 = xk * r2 + w2 * yk + f2
-        rays[k, 0], rays[k, 1], rays[k, 2] = a0, a1, a2
+    for k in range(x.size):
+        a0, a1, a2 = _ray(x, y, k, right, down, forward)
         t = -c2 / np.float64(a2) if a2 > _TINY else math.inf
         if t * np.float64(ray_len[k]) > far_m:
             t = math.inf
@@ -62,7 +85,12 @@ def rays_and_ground(
 
 @njit(cache=True)
 def dome(
-    rays: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    width_px: int,
+    right: np.ndarray,
+    down: np.ndarray,
+    forward: np.ndarray,
     v0: int,
     v1: int,
     u0: int,
@@ -94,7 +122,7 @@ def dome(
     four, two = np.float32(4.0), np.float32(2.0)
     for v in range(v0, v1):
         for u in range(u0, u1):
-            d0, d1, d2 = rays[v, u, 0], rays[v, u, 1], rays[v, u, 2]
+            d0, d1, d2 = _ray(x, y, v * width_px + u, right, down, forward)
             dz = d2 * kf
             a = d0 * d0 + d1 * d1 + dz * dz  # float32
             b = 2 * (o0 * d0 + o1 * d1 + oz * dz)
@@ -122,7 +150,12 @@ def dome(
 
 @njit(cache=True, error_model="numpy")
 def sign(
-    rays: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    width_px: int,
+    right: np.ndarray,
+    down: np.ndarray,
+    forward: np.ndarray,
     v0: int,
     v1: int,
     u0: int,
@@ -160,7 +193,7 @@ def sign(
     sqrt2 = math.sqrt(2)
     for v in range(v0, v1):
         for u in range(u0, u1):
-            d0, d1, d2 = rays[v, u, 0], rays[v, u, 1], rays[v, u, 2]
+            d0, d1, d2 = _ray(x, y, v * width_px + u, right, down, forward)
             a = d0 * d0 + d1 * d1  # float32
             b = 2 * (ox * d0 + oy * d1)
             disc = b * b - (four * a) * cc

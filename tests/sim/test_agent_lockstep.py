@@ -43,6 +43,7 @@ def paper_flight(tmp_path_factory: pytest.TempPathFactory) -> tuple[Any, Path]:
     # flight differs per run, and about 1 in 20 breaks a stop-sign rule by a few hundredths
     # of a km/h (docs/eval/paper-200-seeds.md), which a test of one flight cannot assert away
     run = fly_lockstep(_scenario("paper"), CFG, RULES, record_dir=out, charge_compute=False)
+    write_report(load_record(out), RULES)  # as `safenav sim` does: the tests read it alone too
     return run, out
 
 

@@ -149,8 +149,7 @@ def test_the_compiled_dome_boxes_are_the_python_culling_and_boxes(seed: int) -> 
     for _ in range(20):
         n, e = rng.uniform(-5, 35), rng.uniform(-15, 15)
         cam = CameraPose.of_vehicle(n, e, -rng.uniform(1, 12), rng.uniform(-4, 4), r.pitch_deg)
-        rays = cam.world_rays(r.normalised)
-        reach = r._reach(cam, rays)
+        reach = r._reach(cam, r._axes(cam))
         got = r._dome_boxes_of(cam, reach).tolist()
         for k, d in enumerate(r.objects.domes):
             near = _near(cam, *d, reach)
@@ -275,3 +274,104 @@ def test_the_flights_score_on_its_worker_is_the_inline_score_and_its_errors_surf
         scored.close()
     with pytest.raises(ValueError, match="do not match truth"):
         _ = scored.score
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_kernels_rays_are_the_cameras_float32_rays_bit_for_bit(seed: int) -> None:
+    """Every kernel makes a pixel's ray where it uses it (`raycast_kernels._ray`): the
+    same float32 bits as the camera's `world_rays_xy`, on a distorted lens."""
+    rng = np.random.default_rng(seed)
+    lens = Lens(320, 240, 260.0, 250.0, 158.0, 121.0, k1=-0.05, k2=0.01)
+    r = RaycastRenderer(_scene(), lens, float(rng.uniform(-10, 90)), seed=0)
+    n, e = rng.uniform(-5, 5, 2)
+    cam = CameraPose.of_vehicle(n, e, -rng.uniform(1, 9), rng.uniform(-4, 4), r.pitch_deg)
+    idx = rng.permutation(r._x.size)[:5000]
+    want = cam.world_rays_xy(r._x, r._y)[idx]
+    assert np.array_equal(r._rays_at(idx, r._axes(cam)), want)
+
+
+def test_tree_pixels_are_where_the_cameras_rays_meet_a_dome_before_the_ground() -> None:
+    """The drawn trees against numpy's ray-dome intersection for every pixel (the camera's
+    own float32 rays): a kernel that took another pixel's ray would move whole edges."""
+    scene = _scene()
+    r = RaycastRenderer(scene, LENS, 60.0, seed=0)
+    for pose in [(6.0, 1.6, -5.0, 0.0), (14.0, -2.0, -6.0, -0.4), (14.0, -15.0, -5.0, 0.5)]:
+        _, lab = r.render(*pose)
+        cam = CameraPose.of_vehicle(*pose, 60.0)
+        d = cam.world_rays_xy(r._x, r._y).astype(np.float64)
+        c = np.asarray(cam.centre_ned_m)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ground = np.where(d[:, 2] > 1e-9, -c[2] / d[:, 2], np.inf)
+        hit = np.zeros(len(d), bool)
+        for n, e, rad, hgt in r.objects.domes:
+            k = rad / hgt
+            o = np.array([c[0] - n, c[1] - e, c[2] * k])
+            dz = d * [1.0, 1.0, k]
+            a, b = (dz * dz).sum(1), 2 * dz @ o
+            disc = b * b - 4 * a * (o @ o - rad * rad)
+            with np.errstate(invalid="ignore"):
+                t = (-b - np.sqrt(disc)) / (2 * a)
+                hit |= (disc >= 0) & (t > 0) & (c[2] + t * d[:, 2] <= 0) & (t < ground)
+        tree = (lab == LABELS.index("tree")).reshape(-1)
+        judged = ~np.isin(lab.reshape(-1), [LABELS.index("stop_sign"), POLE])
+        assert hit[judged].sum() > 200
+        assert (tree != hit)[judged].sum() <= 3, (pose, (tree != hit)[judged].sum())
+
+
+def test_pole_pixels_are_where_the_cameras_rays_meet_the_pole_before_the_ground() -> None:
+    """The drawn stop-sign pole against numpy's ray-cylinder intersection for every pixel
+    (the camera's float32 rays); pixels the plate or a tree covers are not judged."""
+    r = RaycastRenderer(_scene(), LENS, 60.0, seed=0)
+    pose = (14.0, 0.8, -5.0, 0.0)
+    _, lab = r.render(*pose)
+    cam = CameraPose.of_vehicle(*pose, 60.0)
+    d = cam.world_rays_xy(r._x, r._y).astype(np.float64)
+    c = np.asarray(cam.centre_ned_m)
+    n, e, _, plate_h = r.objects.signs[0]
+    ox, oy = c[0] - n, c[1] - e
+    a, b = d[:, 0] ** 2 + d[:, 1] ** 2, 2 * (ox * d[:, 0] + oy * d[:, 1])
+    disc = b * b - 4 * a * (ox * ox + oy * oy - r.opt.pole_radius_m**2)
+    with np.errstate(invalid="ignore"):
+        t = (-b - np.sqrt(disc)) / (2 * a)
+    z = c[2] + t * d[:, 2]
+    hit = (disc >= 0) & (t > 0) & (z <= 0) & (z >= -plate_h)
+    flat = lab.reshape(-1)
+    judged = ~np.isin(flat, [LABELS.index("stop_sign"), LABELS.index("tree")])
+    pole = flat == POLE
+    assert hit[judged].sum() > 20
+    assert (pole != hit)[judged].sum() <= 2, (pole != hit)[judged].sum()
+
+
+@pytest.mark.parametrize("pitch", [20.0, 60.0, 90.0, -5.0])
+def test_the_reach_is_how_far_the_top_row_meets_the_ground(pitch: float) -> None:
+    """The culling's reach: the farthest ground hit of the image's top row (the camera's
+    float32 rays), or `FAR_M` when that row sees the sky."""
+    r = RaycastRenderer(_scene(), LENS, pitch, seed=0)
+    cam = CameraPose.of_vehicle(3.0, -1.0, -5.0, 0.7, pitch)
+    top = cam.world_rays_xy(r._x, r._y)[: LENS.width_px]
+    if (top[:, 2] <= 1e-6).any():
+        want = FAR_M
+    else:
+        t = -cam.centre_ned_m[2] / top[:, 2]
+        want = float(np.max(t * np.hypot(top[:, 0], top[:, 1])))
+    assert r._reach(cam, r._axes(cam)) == want
+    assert (want == FAR_M) == (pitch < 30)  # the lens sees 30 degrees above its axis
+
+
+def test_the_sky_brightens_towards_the_horizon_along_each_pixels_ray() -> None:
+    """Pixels above the horizon show the sky's gradient at their ray's elevation (the
+    camera's float32 rays), through the exposure, bit for bit."""
+    from sitl.materials import SKY_HORIZON_BGR, SKY_TOP_BGR
+    from sitl.raycast import NONE
+
+    r = RaycastRenderer(_scene(), LENS, 5.0, seed=0)
+    pose = (3.0, -1.0, -5.0, 0.7)
+    img, lab = r.render(*pose)
+    cam = CameraPose.of_vehicle(*pose, 5.0)
+    d = cam.world_rays_xy(r._x, r._y)
+    sky = lab.reshape(-1) == NONE
+    assert 1000 < sky.sum() < sky.size
+    up = np.clip(-d[sky, 2] / r._ray_len.reshape(-1)[sky], 0, 1)[:, None]
+    colour = (SKY_HORIZON_BGR + (SKY_TOP_BGR - SKY_HORIZON_BGR) * np.sqrt(up)).astype(np.float32)
+    want = np.clip(colour * np.float32(r.sun.exposure), 0, 255).astype(np.uint8)
+    assert np.array_equal(img.reshape(-1, 3)[sky], want)
