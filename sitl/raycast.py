@@ -30,6 +30,7 @@ POLE = RAY_LABELS.index("pole")
 NONE = 255
 FAR_M = 200.0
 _NO_NOISE = np.zeros((0, 0, 0), np.float32)
+Axes = tuple[np.ndarray, np.ndarray, np.ndarray]  # a camera's right, down, forward (float32)
 
 
 def _dome_corners(dome: tuple[float, float, float, float]) -> np.ndarray:
@@ -148,21 +149,19 @@ class RaycastRenderer:
             self.rng.integers(len(self._noise))
 
     @staticmethod
-    def _axes(cam: CameraPose) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _axes(cam: CameraPose) -> Axes:
         """The camera's right, down and forward axes in float32, which every pixel's ray
         is made of (`raycast_kernels._ray`)."""
         f32 = np.float32
         return cam.right.astype(f32), cam.down.astype(f32), cam.forward.astype(f32)
 
-    def _rays_at(self, idx: np.ndarray, axes: tuple[np.ndarray, ...]) -> np.ndarray:
+    def _rays_at(self, idx: np.ndarray, axes: Axes) -> np.ndarray:
         """(len(idx), 3) float32 rays of the flat pixels `idx`, as the kernels make them."""
         out = np.empty((idx.size, 3), np.float32)
         kernels.rays_of(self._x, self._y, np.ascontiguousarray(idx, np.int64), *axes, out)
         return out
 
-    def _ground(
-        self, cam: CameraPose, axes: tuple[np.ndarray, np.ndarray, np.ndarray]
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _ground(self, cam: CameraPose, axes: Axes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """What each pixel's ray sees of the ground or the sky: colour, labels and the ray
         length to the ground (inf: sky, or beyond `FAR_M`)."""
         h, w = self.lens.height_px, self.lens.width_px
@@ -196,7 +195,7 @@ class RaycastRenderer:
             labels[sky] = NONE
         return colour, labels, t
 
-    def _reach(self, cam: CameraPose, axes: tuple[np.ndarray, np.ndarray, np.ndarray]) -> float:
+    def _reach(self, cam: CameraPose, axes: Axes) -> float:
         """How far (horizontally) the image's top row reaches on the ground; `FAR_M` when it
         sees the sky."""
         top = self._rays_at(np.arange(self.lens.width_px), axes)
@@ -235,7 +234,7 @@ class RaycastRenderer:
     def _dome(
         self,
         cam: CameraPose,
-        axes: tuple[np.ndarray, np.ndarray, np.ndarray],
+        axes: Axes,
         dome: tuple[float, float, float, float],
         box: tuple[int, int, int, int],
         colour: np.ndarray,
@@ -270,7 +269,7 @@ class RaycastRenderer:
     def _sign(
         self,
         cam: CameraPose,
-        axes: tuple[np.ndarray, np.ndarray, np.ndarray],
+        axes: Axes,
         sign: tuple[float, float, float, float],
         colour: np.ndarray,
         labels: np.ndarray,
