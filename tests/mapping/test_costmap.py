@@ -162,6 +162,57 @@ def test_a_snapshot_never_changes_and_an_unshared_grid_is_updated_in_place():
     assert g.probs is not snap.probs
 
 
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10**6), keep=st.floats(0.0, 1.0))
+def test_snapshots_never_change_and_the_grid_is_what_no_snapshots_give(seed, keep):
+    """Updates in random windows (decay on), snapshots taken at random, some kept for a
+    while and some dropped at once, and the world model's write into the updated window
+    after an update: every live snapshot stays as it was taken, and the grid is bit for
+    bit the grid of the same updates with no snapshot (its reused arrays brought up to
+    date)."""
+    rng = np.random.default_rng(seed)
+    spec = GridSpec.square(10, 0.5, 0, 0)
+    g, ref = (SemanticGrid(spec, ("a", "b", "c"), decay_per_s=0.3) for _ in range(2))
+    live: list[tuple[SemanticGrid, np.ndarray, np.ndarray]] = []
+    for step in range(40):
+        i0, j0 = rng.integers(0, 18, 2)
+        win = Window(int(i0), int(i0 + rng.integers(1, 6)), int(j0), int(j0 + rng.integers(1, 6)))
+        win = Window(win.i0, min(win.i1, 20), win.j0, min(win.j1, 20))
+        shape = (win.i1 - win.i0, win.j1 - win.j0)
+        p = rng.random((*shape, 3)).astype(np.float32)
+        valid = rng.random(shape) < 0.8
+        for grid in (g, ref):
+            w = grid.update(Observation(win, p, valid), 0.1 * step)
+            if not w.empty:  # as the world model writes a raised label's belief
+                grid.probs[w.slices][..., 2] = np.float32(0.25 * (step % 4))
+        if rng.random() < 0.7:
+            snap = g.snapshot()
+            live.append((snap, snap.probs.copy(), snap.weight.copy()))
+        while live and rng.random() > keep:
+            live.pop(int(rng.integers(len(live))))  # dropped (freed at once): reusable
+        for snap, probs, weight in live:
+            assert snap.probs.tobytes() == probs.tobytes()
+            assert snap.weight.tobytes() == weight.tobytes()
+        assert g.probs.tobytes() == ref.probs.tobytes()
+        assert g.weight.tobytes() == ref.weight.tobytes()
+
+
+def test_a_snapshot_per_update_reuses_two_pairs_of_arrays() -> None:
+    """A snapshot per update, each dropped before the next (the world model's view): the
+    grid alternates between two pairs of arrays instead of copying the grid each time."""
+    spec = GridSpec.square(10, 0.5, 0, 0)
+    g = SemanticGrid(spec, ("a", "b"))
+    win, valid = Window(2, 5, 3, 7), np.ones((3, 4), bool)
+    p = np.full((3, 4, 2), 0.5, np.float32)
+    seen = set()
+    for t in range(8):
+        g.update(Observation(win, p, valid), 0.1 * t)
+        seen.add(id(g.probs))
+        snap = g.snapshot()
+        del snap
+    assert len(seen) == 2
+
+
 def test_stop_sign_components():
     spec = GridSpec.square(10, 0.25, 0, 0)
     lab = np.zeros(spec.shape, int)
@@ -324,3 +375,19 @@ def test_one_point_distance_is_the_array_lookup_bit_for_bit(seed: int, points: l
         want = float(cm.dist_o_at(np.array([n]), np.array([e]))[0])
         got = cm.dist_o_point(n, e)
         assert got == want or (np.isnan(got) and np.isnan(want)), (n, e, got, want)
+
+
+def test_a_grid_with_snapshots_pickles_and_copies_as_its_arrays() -> None:
+    import copy
+    import pickle
+
+    spec = GridSpec.square(5, 0.5, 0, 0)
+    g = SemanticGrid(spec, ("a", "b"))
+    win, valid = Window(0, 2, 0, 2), np.ones((2, 2), bool)
+    g.update(Observation(win, np.full((2, 2, 2), 0.5, np.float32), valid), 0.0)
+    snap = g.snapshot()
+    g.update(Observation(win, np.full((2, 2, 2), 0.9, np.float32), valid), 0.1)
+    for other in (pickle.loads(pickle.dumps(g)), copy.deepcopy(g)):
+        assert other.probs.tobytes() == g.probs.tobytes() and other.probs is not g.probs
+        other.update(Observation(win, np.zeros((2, 2, 2), np.float32), valid), 0.2)
+    assert snap.probs[0, 0, 0] == np.float32(0.5) and g.probs[0, 0, 0] > 0.5
