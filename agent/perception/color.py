@@ -4,8 +4,9 @@ A 32x32x32 lookup table over quantised HSV holds each label's probability: with 
 colour histogram (`histogram.ColourHistogram`, from `safenav perception calibrate`) its
 P(label | colour), with the palette's ellipses as the prior where the histogram saw little
 or nothing; else a Gaussian of the normalised HSV distance to the label's palette
-colour (hue wraps around). The per-pixel lookup is one compiled pass. A small
-morphological opening then removes speckle from each label.
+colour (hue wraps around). A small morphological opening then removes speckle from each
+label. With the default 3x3 element, lookup and opening are one compiled pass streamed over
+the image's rows (OpenCV's MORPH_OPEN bit for bit, without a full-frame intermediate).
 """
 
 from __future__ import annotations
@@ -36,6 +37,79 @@ def _look_up(hsv: np.ndarray, lut: np.ndarray, out: np.ndarray) -> None:
                 out[i, j, k] = lut[cell, k]
 
 
+@njit(cache=True)
+def _look_up_row(hsv: np.ndarray, i: int, lut: np.ndarray, row: np.ndarray) -> None:
+    """row[j * n + k] = lut[cell of hsv[i, j], k]: `_look_up` of one image row."""
+    cols = hsv.shape[1]
+    n = lut.shape[1]
+    for j in range(cols):
+        cell = (
+            (np.uint16(hsv[i, j, 0] >> 3) << 10)
+            | (np.uint16(hsv[i, j, 1] >> 3) << 5)
+            | np.uint16(hsv[i, j, 2] >> 3)
+        )
+        for k in range(n):
+            row[j * n + k] = lut[cell, k]
+
+
+@njit(cache=True)
+def _cross_row(
+    up: np.ndarray, c: np.ndarray, down: np.ndarray, n: int, low: bool, out: np.ndarray
+) -> None:
+    """out = the minimum (`low`) or maximum of each value of row `c` (flat (W * n), n labels
+    a pixel), its left and right pixel's and the rows above and below (`up`, `down`: `c`
+    itself where the image ends): one row of OpenCV's erosion or dilation by the 3x3 cross,
+    whose border ignores the pixels outside the image. The interior's loop runs over slices
+    indexed from 0 so that it vectorises."""
+    w = c.shape[0]
+    m = w - 2 * n  # values with a pixel on either side
+    left, mid, right, u, d, o = (
+        c[:m],
+        c[n : n + m],
+        c[2 * n :],
+        up[n : n + m],
+        down[n : n + m],
+        out[n : n + m],
+    )
+    if low:
+        for x in range(m):
+            o[x] = min(min(min(u[x], d[x]), min(left[x], right[x])), mid[x])
+    else:
+        for x in range(m):
+            o[x] = max(max(max(u[x], d[x]), max(left[x], right[x])), mid[x])
+    for x in range(n):  # the first and the last pixel: one side only
+        for y, side in ((x, x + n), (w - n + x, w - 2 * n + x)):
+            if low:
+                out[y] = min(min(up[y], down[y]), min(c[y], c[side]))
+            else:
+                out[y] = max(max(up[y], down[y]), max(c[y], c[side]))
+
+
+@njit(cache=True)
+def _look_up_open(hsv: np.ndarray, lut: np.ndarray, out: np.ndarray) -> None:
+    """out = `_look_up`'s probabilities opened by the 3x3 cross (erosion, then dilation) as
+    cv2.morphologyEx(MORPH_OPEN) would, in one streamed pass: row i is looked up, row i - 1
+    eroded and row i - 2 dilated, in rings of three rows; only the output is written whole."""
+    rows, cols, _ = hsv.shape
+    n = lut.shape[1]
+    width = cols * n
+    looked = np.empty((3, width), np.float32)
+    eroded = np.empty((3, width), np.float32)
+    flat = out.reshape((rows, width))
+    last = rows - 1
+    for i in range(rows + 2):
+        if i < rows:
+            _look_up_row(hsv, i, lut, looked[i % 3])
+        e = i - 1  # rows e - 1 .. e + 1 are looked up
+        if 0 <= e < rows:
+            up, down = looked[max(e - 1, 0) % 3], looked[min(e + 1, last) % 3]
+            _cross_row(up, looked[e % 3], down, n, True, eroded[e % 3])
+        d = i - 2  # rows d - 1 .. d + 1 are eroded
+        if 0 <= d < rows:
+            up, down = eroded[max(d - 1, 0) % 3], eroded[min(d + 1, last) % 3]
+            _cross_row(up, eroded[d % 3], down, n, False, flat[d])
+
+
 class ColorSegmenter:
     name = "color"
 
@@ -47,6 +121,7 @@ class ColorSegmenter:
     ) -> None:
         self.palette = dict(palette or DEFAULT_PALETTE)
         self.histogram = histogram
+        self.open_px = open_px
         self.kernel = (
             cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (open_px, open_px))
             if open_px > 1
@@ -103,8 +178,10 @@ class ColorSegmenter:
         lut = self._lut_by_cell(tuple(labels))
         hsv = np.asarray(cv2.cvtColor(frame, cv2.COLOR_BGR2HSV_FULL), np.uint8)
         probs = np.empty((*hsv.shape[:2], lut.shape[1]), np.float32)
+        if self.open_px == 3:  # the default: lookup and opening by the 3x3 cross, in one pass
+            _look_up_open(hsv, lut, probs)
+            return probs
         _look_up(hsv, lut, probs)  # (H, W, n): lut[colour_cells(frame)], in one pass
         if self.kernel is not None:  # OpenCV opens each channel on its own, all in one call
-            opened = cv2.morphologyEx(probs, cv2.MORPH_OPEN, self.kernel)
-            probs = opened.reshape(probs.shape)
+            probs = cv2.morphologyEx(probs, cv2.MORPH_OPEN, self.kernel).reshape(probs.shape)
         return probs

@@ -57,6 +57,35 @@ def test_colour_lookup_is_the_table_at_each_pixels_colour_cell():
         assert np.array_equal(got, np.take(lut, colour_cells(frame), axis=0))
 
 
+def test_fused_opening_is_opencvs_opening_of_the_lookup():
+    """The default segmenter's one streamed pass (lookup, erosion and dilation by the 3x3
+    cross) gives OpenCV's MORPH_OPEN of the lookup bit for bit: the image's edges and
+    corners included, for frames as small as the segmenter takes, odd sizes and any number
+    of labels; a 5 px opening still goes through OpenCV."""
+    from agent.perception.color import _look_up
+
+    rng = np.random.default_rng(11)
+    for open_px in (3, 5):
+        seg = ColorSegmenter(open_px=open_px)
+        for shape in ((8, 8), (9, 13), (61, 47), (352, 352)):
+            # blocks of colour with speckle: openings that keep some values and drop others
+            blocks = rng.integers(0, 256, (shape[0] // 4 + 1, shape[1] // 4 + 1, 3))
+            frame = np.repeat(np.repeat(blocks, 4, 0), 4, 1)[: shape[0], : shape[1]]
+            speckle = rng.random(shape) < 0.1
+            frame[speckle] = rng.integers(0, 256, (int(speckle.sum()), 3))
+            frame = frame.astype(np.uint8)
+            for labels in (LABELS, LABELS[:1], LABELS[1:4]):
+                lut = seg._lut_by_cell(labels)
+                hsv = np.asarray(cv2.cvtColor(frame, cv2.COLOR_BGR2HSV_FULL), np.uint8)
+                looked = np.empty((*shape, len(labels)), np.float32)
+                _look_up(hsv, lut, looked)
+                want = cv2.morphologyEx(looked, cv2.MORPH_OPEN, seg.kernel)
+                got = seg.segment(frame, labels)
+                assert got.shape == looked.shape
+                assert np.array_equal(got, want.reshape(looked.shape)), (open_px, shape)
+                assert not np.array_equal(got, looked)  # the opening changed something
+
+
 def test_colour_segmenter_rejects_unknown_labels_and_bad_frames():
     seg = ColorSegmenter()
     with pytest.raises(SegmenterError, match="no colour"):
