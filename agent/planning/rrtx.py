@@ -451,9 +451,16 @@ class RRTX:
         return time.perf_counter() - t0
 
 
+_warmed = False  # this process's kernels are compiled or loaded: they stay so
+
+
 def warm_up() -> None:
     """Compile (or load from numba's cache) every kernel on a tiny map, so the first real
-    plan pays no compilation: the agent calls it before take-off, benchmarks before timing."""
+    plan pays no compilation: the agent calls it before take-off, benchmarks before timing.
+    Once per process: a campaign worker's later flights skip it (55 ms each)."""
+    global _warmed
+    if _warmed:
+        return
     cost = np.ones((24, 24), np.float32)
     cost[8:16, 11:13] = np.inf
     pr = Problem(cost, 0.25, 0.0, 0.0, (1.0, 1.0), (5.0, 5.0))
@@ -468,3 +475,4 @@ def warm_up() -> None:
         rr.move_robot((1.2, 1.1))
         rr.path()
         rr.settle()
+    _warmed = True

@@ -136,3 +136,22 @@ def test_a_robot_moving_into_a_stale_region_gets_a_consistent_node():
     g_bot = float(rr.g[rr.bot])
     rr.settle()
     assert g_bot == pytest.approx(float(rr.g[rr.bot]), rel=1e-9)
+
+
+def test_warm_up_runs_once_per_process(monkeypatch):
+    """The kernels stay loaded once warmed: a second flight's warm-up plans nothing."""
+    from agent.planning import rrtx
+
+    made: list[int] = []
+
+    class Counting(rrtx.RRTX):
+        def __init__(self, *a, **k):
+            made.append(1)
+            super().__init__(*a, **k)
+
+    monkeypatch.setattr(rrtx, "RRTX", Counting)
+    monkeypatch.setattr(rrtx, "_warmed", False)
+    rrtx.warm_up()
+    assert len(made) == 2  # the lattice and the sampled tree, each planned once
+    rrtx.warm_up()
+    assert len(made) == 2
