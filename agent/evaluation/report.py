@@ -89,6 +89,13 @@ def _t0(rec: Record) -> float:
     return float(rec.meta.get("clock_t0_s") or 0.0)
 
 
+def save_png(fig: Any, path: Path, dpi: int) -> None:
+    """Save a figure trimmed to its artists, with PNG's fastest compression (a sixth of a
+    figure's time; files about 15 % larger), and close it."""
+    fig.savefig(path, dpi=dpi, bbox_inches="tight", pil_kwargs={"compress_level": 1})
+    plt.close(fig)
+
+
 LABEL_COLOURS = {
     "grass": "#9ccc65",
     "sidewalk": "#bdbdbd",
@@ -213,8 +220,7 @@ def plot_trajectory(
         ax.legend(handles=lines + handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7)
         ax.set_title(f"{mode}: its map (believed labels and buffer) and its track", fontsize=10)
     png = out / "trajectory.png"
-    fig.savefig(png, dpi=100, bbox_inches="tight")
-    plt.close(fig)
+    save_png(fig, png, 100)
     return png
 
 
@@ -281,8 +287,7 @@ def plot_robustness(rec: Record, metrics: RunMetrics, rules: RuleSet, out: Path)
     )
     axes[-1].set_xlabel("time (s)")
     p = out / "robustness.png"
-    fig.savefig(p, dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    save_png(fig, p, 110)
     return p
 
 
@@ -332,8 +337,7 @@ def plot_limits(rec: Record, metrics: RunMetrics, rules: RuleSet, out: Path) -> 
         fontsize=10,
     )
     p = out / "limits.png"
-    fig.savefig(p, dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    save_png(fig, p, 110)
     return p
 
 
