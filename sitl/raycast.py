@@ -34,6 +34,34 @@ _NO_NOISE = np.zeros((0, 0, 0), np.float32)
 Axes = tuple[np.ndarray, np.ndarray, np.ndarray]  # a camera's right, down, forward (float32)
 
 
+TILE_PX = 8  # the side of the tiles whose ray cones cull an object's pixels
+
+
+def ray_cones(x: np.ndarray, y: np.ndarray, h: int, w: int, tile_px: int) -> np.ndarray:
+    """(TH, TW, 6) per tile of `tile_px` square (the last ones cut by the image's edge): the
+    unit axis of the cone that holds the rays (x, y, 1) of its pixels (their mean
+    direction), its half-angle, with a 1e-5 rad margin over the widest pixel's angle for
+    the kernels' float32 rays, and the half-angle's cosine and sine
+    (`raycast_kernels.near_pixels`)."""
+    th, tw = -(-h // tile_px), -(-w // tile_px)
+    rays = np.full((th * tile_px, tw * tile_px, 3), np.nan)
+    rays[:h, :w, 0] = np.asarray(x, np.float64).reshape(h, w)
+    rays[:h, :w, 1] = np.asarray(y, np.float64).reshape(h, w)
+    rays[:h, :w, 2] = 1.0
+    rays /= np.linalg.norm(rays, axis=2, keepdims=True)
+    tiles = rays.reshape(th, tile_px, tw, tile_px, 3).transpose(0, 2, 1, 3, 4)
+    tiles = tiles.reshape(th, tw, tile_px * tile_px, 3)
+    axis = np.nanmean(tiles, axis=2)
+    axis /= np.linalg.norm(axis, axis=2, keepdims=True)
+    # the angle of each pixel's ray to the axis, by atan2 (acos loses small angles)
+    cross = np.linalg.norm(np.cross(tiles, axis[:, :, None, :]), axis=3)
+    dot = np.einsum("ijkc,ijc->ijk", tiles, axis)
+    half = np.nanmax(np.arctan2(cross, dot), axis=2) + 1e-5
+    return np.ascontiguousarray(
+        np.concatenate([axis, half[..., None], np.cos(half)[..., None], np.sin(half)[..., None]], 2)
+    )
+
+
 def _dome_corners(dome: tuple[float, float, float, float]) -> np.ndarray:
     """(8, 3) corners of the box that holds a dome (north, east, radius, height)."""
     n, e, r, hgt = dome
@@ -94,6 +122,8 @@ class RaycastRenderer:
         self._x = np.ascontiguousarray(self.normalised[..., 0].reshape(-1), np.float32)
         self._y = np.ascontiguousarray(self.normalised[..., 1].reshape(-1), np.float32)
         self._ray_len = np.sqrt(1.0 + self._x**2 + self._y**2).reshape(h, w)  # |f + x r + y d|
+        self._cones = ray_cones(self._x, self._y, h, w, TILE_PX)
+        self._near = np.empty(h * w, np.int64)  # an object's pixels to solve (`_near_pixels`)
         self._noise = [
             self.rng.normal(0.0, self.opt.noise_std, (h, w, 3)).astype(np.float32)
             for _ in range(8 if self.opt.noise_std > 0 else 0)
@@ -232,6 +262,24 @@ class RaycastRenderer:
         v0, v1, u0, u1 = out.tolist()
         return None if v0 < 0 else (v0, v1, u0, u1)
 
+    def _near_pixels(
+        self, cam: CameraPose, sphere: tuple[float, float, float], radius_m: float,
+        box: tuple[int, int, int, int],
+    ) -> int:  # fmt: skip
+        """How many of `self._near` hold the pixels of `box` whose rays may meet the ball of
+        `radius_m` around `sphere` (`raycast_kernels.near_pixels`): the ball is widened by
+        0.1 % and 1 mm for the kernels' float32 rays, so no pixel that meets the object is
+        left out."""
+        v0, v1, u0, u1 = box
+        return int(
+            kernels.near_pixels(
+                self._cones, TILE_PX, np.asarray(cam.right, np.float64),
+                np.asarray(cam.down, np.float64), np.asarray(cam.forward, np.float64),
+                np.asarray(cam.centre_ned_m, np.float64), np.asarray(sphere, np.float64),
+                radius_m * 1.001 + 1e-3, v0, v1, u0, u1, self.lens.width_px, self._near,
+            )
+        )  # fmt: skip
+
     def _dome(
         self,
         cam: CameraPose,
@@ -242,16 +290,20 @@ class RaycastRenderer:
         labels: np.ndarray,
         depth: np.ndarray,
     ) -> None:
-        """Draw one tree dome inside its pixel box where it is nearer than what the pixel
-        shows (`raycast_kernels.dome`)."""
+        """Draw one tree dome where it is nearer than what the pixel shows, at the pixels of
+        its box whose rays may meet its bounding ball (`raycast_kernels.dome`)."""
         n, e, r, hgt = dome
+        count = self._near_pixels(cam, (n, e, 0.0), max(r, hgt), box)
+        if count == 0:
+            return
         base, amp = ALBEDO_BGR["tree"]
         kernels.dome(
             self._x,
             self._y,
             self.lens.width_px,
             *axes,
-            *box,
+            self._near,
+            count,
             np.asarray(cam.centre_ned_m, np.float64),
             float(n),
             float(e),
@@ -290,6 +342,10 @@ class RaycastRenderer:
         box = self._box(cam, corners)
         if box is None:
             return
+        # the ball around the pole's middle that holds the pole and the plate
+        count = self._near_pixels(cam, (n, e, -hgt / 2), hgt / 2 + max(R, o.pole_radius_m), box)
+        if count == 0:
+            return
         c = np.asarray(cam.centre_ned_m, np.float64)
         lit, f32 = self._sun_on(nrm), np.float32
         # colours as float32 times the light, as the plate's numpy code had them
@@ -299,7 +355,8 @@ class RaycastRenderer:
             self._y,
             self.lens.width_px,
             *axes,
-            *box,
+            self._near,
+            count,
             c,
             float(n),
             float(e),

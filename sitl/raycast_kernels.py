@@ -1,6 +1,7 @@
 """Compiled per-pixel loops (numba) under the ray-cast renderer (`sitl.raycast`): the rays'
-ground hits, a tree dome's and a stop sign's hits and shading inside their pixel boxes, the
-boxes, and the exposure. A pixel's ray is made where it is used (`_ray`), never stored.
+ground hits, a tree dome's and a stop sign's hits and shading at the pixels of their boxes
+whose rays may meet them (`near_pixels`), the boxes, and the exposure. A pixel's ray is
+made where it is used (`_ray`), never stored.
 
 They do the arithmetic the renderer's numpy code did, in the same precision step by step
 (the rays in float32, the hits in float64), so the images are the same but for a rare last
@@ -50,6 +51,46 @@ def rays_of(
 
 
 @njit(cache=True)
+def near_pixels(
+    cones: np.ndarray, tile_px: int, right: np.ndarray, down: np.ndarray,
+    forward: np.ndarray, centre: np.ndarray, sphere: np.ndarray, radius_m: float, v0: int,
+    v1: int, u0: int, u1: int, width_px: int, out: np.ndarray,
+) -> int:  # fmt: skip
+    """The flat pixels of the box (v0:v1, u0:u1) whose ray may meet the ball of `radius_m`
+    around `sphere` (NED), into `out`; returns their count. The image is cut into tiles of
+    `tile_px` square, each with the cone that holds its pixels' rays (`cones` (TH, TW, 6):
+    the unit axis in the camera's (right, down, forward) frame, the half-angle, its cosine
+    and sine, from `raycast.ray_cones`). A tile is left out when its cone's angle to the
+    ball's centre exceeds the half-angles of the cone and of the ball seen from the camera
+    (`centre`; axes in float64): no ray in it can meet the ball. From inside the ball, the
+    whole box. The tile's pixels come row by row; the pixels are independent, so their
+    order does not change a drawing."""
+    s0, s1, s2 = sphere[0] - centre[0], sphere[1] - centre[1], sphere[2] - centre[2]
+    dist = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
+    cull = dist > radius_m
+    sin_b = radius_m / dist if cull else 1.0
+    cos_b, beta = math.sqrt(1.0 - sin_b * sin_b), math.asin(sin_b)
+    n = 0
+    for ti in range(v0 // tile_px, (v1 + tile_px - 1) // tile_px):
+        for tj in range(u0 // tile_px, (u1 + tile_px - 1) // tile_px):
+            if cull and cones[ti, tj, 3] + beta < math.pi:
+                a0, a1, a2 = cones[ti, tj, 0], cones[ti, tj, 1], cones[ti, tj, 2]
+                w0 = a0 * right[0] + a1 * down[0] + a2 * forward[0]
+                w1 = a0 * right[1] + a1 * down[1] + a2 * forward[1]
+                w2 = a0 * right[2] + a1 * down[2] + a2 * forward[2]
+                # cos(angle to the centre) < cos(both half-angles): outside the ball's cone
+                if (w0 * s0 + w1 * s1 + w2 * s2) / dist < cos_b * cones[ti, tj, 4] - sin_b * cones[
+                    ti, tj, 5
+                ]:
+                    continue
+            for v in range(max(v0, ti * tile_px), min(v1, (ti + 1) * tile_px)):
+                for u in range(max(u0, tj * tile_px), min(u1, (tj + 1) * tile_px)):
+                    out[n] = v * width_px + u
+                    n += 1
+    return n
+
+
+@njit(cache=True)
 def ground_hits(
     x: np.ndarray,
     y: np.ndarray,
@@ -91,10 +132,8 @@ def dome(
     right: np.ndarray,
     down: np.ndarray,
     forward: np.ndarray,
-    v0: int,
-    v1: int,
-    u0: int,
-    u1: int,
+    pixels: np.ndarray,
+    count: int,
     centre: np.ndarray,
     north_m: float,
     east_m: float,
@@ -109,9 +148,9 @@ def dome(
     labels: np.ndarray,
     depth: np.ndarray,
 ) -> None:
-    """Draw one tree dome (an ellipsoid's upper half standing on the ground) at the pixels
-    of the box (v0:v1, u0:u1) where it is nearer than `depth`: its sun-lit, leaf-textured
-    colour, `label` and the ray length to it."""
+    """Draw one tree dome (an ellipsoid's upper half standing on the ground) at the flat
+    pixels `pixels[:count]` (`near_pixels`) where it is nearer than `depth`: its sun-lit,
+    leaf-textured colour, `label` and the ray length to it."""
     n, e, r, hgt = north_m, east_m, radius_m, height_m
     o0, o1, o2 = centre[0] - n, centre[1] - e, centre[2]
     k = r / hgt  # scale the vertical so the ellipsoid is a sphere of radius r
@@ -120,32 +159,33 @@ def dome(
     c = o0 * o0 + o1 * o1 + oz * oz - r * r
     r2, h2 = r * r, hgt * hgt
     four, two = np.float32(4.0), np.float32(2.0)
-    for v in range(v0, v1):
-        for u in range(u0, u1):
-            d0, d1, d2 = _ray(x, y, v * width_px + u, right, down, forward)
-            dz = d2 * kf
-            a = d0 * d0 + d1 * d1 + dz * dz  # float32
-            b = 2 * (o0 * d0 + o1 * d1 + oz * dz)
-            disc = b * b - (four * a) * c
-            if not disc >= 0:
-                continue
-            t = (-b - math.sqrt(disc)) / (two * a)
-            if not (t > 0 and centre[2] + t * d2 <= 0 and t < depth[v, u]):
-                continue
-            q0, q1, q2 = centre[0] + t * d0, centre[1] + t * d1, centre[2] + t * d2
-            m0, m1, m2 = (q0 - n) / r2, (q1 - e) / r2, q2 / h2
-            norm = math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
-            m0, m1, m2 = m0 / norm, m1 / norm, m2 / norm
-            diffuse = min(max(m0 * to_sun[0] + m1 * to_sun[1] + m2 * to_sun[2], 0.0), 1.0)
-            lit = ambient + (1 - ambient) * diffuse
-            # leaf texture fixed to the dome (so it moves with the scene, not the image)
-            leaf = math.sin(q0 * 23.0 + 1.3 * n) * math.sin(q1 * 19.0 + 0.7 * e)
-            leaf = leaf + 0.5 * math.sin((q0 + q1) * 41.0 - q2 * 17.0)
-            shade = lit * (1.0 + leaf_amp * leaf)
-            for ch in range(3):
-                colour[v, u, ch] = shade * np.float64(base_bgr[ch])
-            labels[v, u] = label
-            depth[v, u] = t
+    for i in range(count):
+        k = pixels[i]
+        v, u = k // width_px, k % width_px
+        d0, d1, d2 = _ray(x, y, k, right, down, forward)
+        dz = d2 * kf
+        a = d0 * d0 + d1 * d1 + dz * dz  # float32
+        b = 2 * (o0 * d0 + o1 * d1 + oz * dz)
+        disc = b * b - (four * a) * c
+        if not disc >= 0:
+            continue
+        t = (-b - math.sqrt(disc)) / (two * a)
+        if not (t > 0 and centre[2] + t * d2 <= 0 and t < depth[v, u]):
+            continue
+        q0, q1, q2 = centre[0] + t * d0, centre[1] + t * d1, centre[2] + t * d2
+        m0, m1, m2 = (q0 - n) / r2, (q1 - e) / r2, q2 / h2
+        norm = math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
+        m0, m1, m2 = m0 / norm, m1 / norm, m2 / norm
+        diffuse = min(max(m0 * to_sun[0] + m1 * to_sun[1] + m2 * to_sun[2], 0.0), 1.0)
+        lit = ambient + (1 - ambient) * diffuse
+        # leaf texture fixed to the dome (so it moves with the scene, not the image)
+        leaf = math.sin(q0 * 23.0 + 1.3 * n) * math.sin(q1 * 19.0 + 0.7 * e)
+        leaf = leaf + 0.5 * math.sin((q0 + q1) * 41.0 - q2 * 17.0)
+        shade = lit * (1.0 + leaf_amp * leaf)
+        for ch in range(3):
+            colour[v, u, ch] = shade * np.float64(base_bgr[ch])
+        labels[v, u] = label
+        depth[v, u] = t
 
 
 @njit(cache=True, error_model="numpy")
@@ -156,10 +196,8 @@ def sign(
     right: np.ndarray,
     down: np.ndarray,
     forward: np.ndarray,
-    v0: int,
-    v1: int,
-    u0: int,
-    u1: int,
+    pixels: np.ndarray,
+    count: int,
     centre: np.ndarray,
     north_m: float,
     east_m: float,
@@ -181,7 +219,8 @@ def sign(
     labels: np.ndarray,
     depth: np.ndarray,
 ) -> None:
-    """Draw one stop sign inside its pixel box where nearer than `depth`: the pole (a
+    """Draw one stop sign at the flat pixels `pixels[:count]` (`near_pixels`) where nearer
+    than `depth`: the pole (a
     vertical cylinder from the ground to the plate), then the plate (an octagon of inradius
     `inner_m` in the vertical plane through `plate_centre`, facing `facing`; its white rim
     the outer 15 %; from behind a bare plate in `back_bgr`). `plate_along_m` is the camera's
@@ -191,33 +230,34 @@ def sign(
     cc = ox * ox + oy * oy - pole_radius_m2
     four, two = np.float32(4.0), np.float32(2.0)
     sqrt2 = math.sqrt(2)
-    for v in range(v0, v1):
-        for u in range(u0, u1):
-            d0, d1, d2 = _ray(x, y, v * width_px + u, right, down, forward)
-            a = d0 * d0 + d1 * d1  # float32
-            b = 2 * (ox * d0 + oy * d1)
-            disc = b * b - (four * a) * cc
-            t = (-b - math.sqrt(max(disc, 0.0))) / (two * a)
-            z = c2 + t * d2
-            if disc >= 0 and t > 0 and z <= 0 and z >= -plate_height_m and t < depth[v, u]:
-                for ch in range(3):
-                    colour[v, u, ch] = pole_bgr[ch]
-                labels[v, u] = pole_label
-                depth[v, u] = t
-            denom = d0 * facing[0] + d1 * facing[1] + d2 * facing[2]
-            t = plate_along_m / denom
-            q0 = c0 + t * d0 - plate_centre[0]
-            q1 = c1 + t * d1 - plate_centre[1]
-            q2 = c2 + t * d2 - plate_centre[2]
-            ax, ay = abs(q0 * side[0] + q1 * side[1] + q2 * side[2]), abs(q2)
-            octo = max(max(ax, ay), (ax + ay) / sqrt2)
-            if not (abs(denom) > 1e-9 and t > 0 and octo <= inner_m and t < depth[v, u]):
-                continue
-            bgr = back_bgr if from_behind else (rim_bgr if octo > 0.85 * inner_m else face_bgr)
+    for i in range(count):
+        k = pixels[i]
+        v, u = k // width_px, k % width_px
+        d0, d1, d2 = _ray(x, y, k, right, down, forward)
+        a = d0 * d0 + d1 * d1  # float32
+        b = 2 * (ox * d0 + oy * d1)
+        disc = b * b - (four * a) * cc
+        t = (-b - math.sqrt(max(disc, 0.0))) / (two * a)
+        z = c2 + t * d2
+        if disc >= 0 and t > 0 and z <= 0 and z >= -plate_height_m and t < depth[v, u]:
             for ch in range(3):
-                colour[v, u, ch] = bgr[ch]
-            labels[v, u] = pole_label if from_behind else sign_label
+                colour[v, u, ch] = pole_bgr[ch]
+            labels[v, u] = pole_label
             depth[v, u] = t
+        denom = d0 * facing[0] + d1 * facing[1] + d2 * facing[2]
+        t = plate_along_m / denom
+        q0 = c0 + t * d0 - plate_centre[0]
+        q1 = c1 + t * d1 - plate_centre[1]
+        q2 = c2 + t * d2 - plate_centre[2]
+        ax, ay = abs(q0 * side[0] + q1 * side[1] + q2 * side[2]), abs(q2)
+        octo = max(max(ax, ay), (ax + ay) / sqrt2)
+        if not (abs(denom) > 1e-9 and t > 0 and octo <= inner_m and t < depth[v, u]):
+            continue
+        bgr = back_bgr if from_behind else (rim_bgr if octo > 0.85 * inner_m else face_bgr)
+        for ch in range(3):
+            colour[v, u, ch] = bgr[ch]
+        labels[v, u] = pole_label if from_behind else sign_label
+        depth[v, u] = t
 
 
 @njit(cache=True)

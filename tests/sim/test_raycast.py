@@ -109,6 +109,92 @@ def test_culling_objects_out_of_view_changes_no_pixel(monkeypatch) -> None:  # t
         assert np.array_equal(la, lb) and np.array_equal(a, b)
 
 
+def test_culling_pixels_by_their_ray_cones_changes_no_pixel(monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """Trees and signs solved only at the tiles whose ray cones may meet their bounding
+    balls draw the same images as solving every pixel of their boxes: the flight's poses,
+    a distorted lens, low and steep pitches, and cameras beside and inside a tree's ball."""
+    import sitl.raycast_kernels as kernels
+
+    scene = _scene()
+    (n0, e0, r0), (sn, se) = _first_tree(scene), scene.stop_signs[0]
+    poses = [
+        *POSES,
+        (n0, e0 + r0 + 0.5, -1.5, 0.3),
+        (n0 + 0.2, e0, -0.8, 2.0),
+        (sn - 3, se, -1.2, 0.0),
+    ]
+    lenses = [
+        (LENS, RenderOptions(), 60.0),
+        (Lens(320, 240, 260.0, 250.0, 158.0, 121.0, k1=-0.05, k2=0.01),
+         RenderOptions(k1=-0.05, k2=0.01), 20.0),
+        (LENS, RenderOptions(), 0.0),
+    ]  # fmt: skip
+
+    def every_pixel(cones, tile, right, down, fwd, c, sph, rad, v0, v1, u0, u1, w, out):  # type: ignore[no-untyped-def]
+        k = (np.arange(v0, v1)[:, None] * w + np.arange(u0, u1)[None, :]).reshape(-1)
+        out[: k.size] = k
+        return k.size
+
+    def renders():  # type: ignore[no-untyped-def]
+        out = []
+        for lens, opt, pitch in lenses:
+            r = RaycastRenderer(scene, lens, pitch, options=opt, seed=0)
+            out += [r.render(*p) for p in poses]
+        return out
+
+    culled = renders()
+    monkeypatch.setattr(kernels, "near_pixels", every_pixel)
+    full = renders()
+    for (a, la), (b, lb) in zip(culled, full, strict=True):
+        assert np.array_equal(la, lb) and np.array_equal(a, b)
+
+
+def _first_tree(scene: Scene) -> tuple[float, float, float]:
+    t = scene.trees[0]
+    return t.north_m, t.east_m, t.radius_m
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_ray_cones_keep_every_pixel_whose_ray_meets_the_ball(seed: int) -> None:
+    """`near_pixels` against numpy's ray-ball test for every pixel of a box (a distorted
+    lens): every pixel whose ray meets the ball is kept, each once and inside the box; a
+    small far ball keeps few of the box's pixels; from inside the ball, all of them."""
+    import sitl.raycast_kernels as kernels
+
+    rng = np.random.default_rng(seed)
+    lens = Lens(320, 240, 260.0, 250.0, 158.0, 121.0, k1=-0.05, k2=0.01)
+    r = RaycastRenderer(_scene(), lens, float(rng.uniform(0, 90)), seed=0)
+    cam = CameraPose.of_vehicle(0.0, 0.0, -rng.uniform(2, 9), rng.uniform(-4, 4), r.pitch_deg)
+    c = np.asarray(cam.centre_ned_m)
+    d = cam.world_rays_xy(r._x, r._y).astype(np.float64)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    box = (int(rng.integers(0, 60)), int(rng.integers(180, 241)), int(rng.integers(0, 60)),
+           int(rng.integers(250, 321)))  # fmt: skip
+    v0, v1, u0, u1 = box
+    in_box = np.zeros((240, 320), bool)
+    in_box[v0:v1, u0:u1] = True
+    in_box = in_box.reshape(-1)
+    for _ in range(20):
+        # a ball somewhere in front of the camera: the centre of a random pixel's ray
+        k = int(rng.integers(d.shape[0]))
+        sphere = c + d[k] * rng.uniform(3, 40) + rng.normal(0, 1.0, 3)
+        radius = float(rng.uniform(0.05, 2.0))
+        kept = np.empty(d.shape[0], np.int64)
+        axes = (np.asarray(cam.right), np.asarray(cam.down), np.asarray(cam.forward))
+        n = kernels.near_pixels(r._cones, 8, *axes, c, sphere, radius, *box, 320, kept)
+        kept = kept[:n]
+        assert len(np.unique(kept)) == n and in_box[kept].all()
+        s = sphere - c
+        along = d @ s
+        meets = (along > 0) & (np.linalg.norm(s - along[:, None] * d, axis=1) <= radius)
+        assert np.isin(np.flatnonzero(meets & in_box), kept).all()
+        if np.linalg.norm(s) > 20 * radius:
+            assert n < 0.25 * in_box.sum()
+    kept = np.empty(d.shape[0], np.int64)
+    n = kernels.near_pixels(r._cones, 8, *axes, c, c + 0.1, 1.0, *box, 320, kept)
+    assert n == in_box.sum()
+
+
 def _numpy_box(cam, lens, corners):  # type: ignore[no-untyped-def]
     """numpy's projection of an object's corners (M, 3) to its pixel box, the form the
     compiled `corner_box` replaced: None out of view, the whole image when some corner is
