@@ -37,12 +37,13 @@ def _look_up(hsv: np.ndarray, lut: np.ndarray, out: np.ndarray) -> None:
                 out[i, j, k] = lut[cell, k]
 
 
+_PALETTE_LABELS = len(DEFAULT_PALETTE)  # the built-in palette's label count
+
+
 @njit(cache=True)
-def _look_up_row(hsv: np.ndarray, i: int, lut: np.ndarray, row: np.ndarray) -> None:
-    """row[j * n + k] = lut[cell of hsv[i, j], k]: `_look_up` of one image row."""
-    cols = hsv.shape[1]
-    n = lut.shape[1]
-    for j in range(cols):
+def _look_up_row_of(hsv: np.ndarray, i: int, lut: np.ndarray, row: np.ndarray, n: int) -> None:
+    """row[j * n + k] = lut[cell of hsv[i, j], k] for the n labels of `lut`."""
+    for j in range(hsv.shape[1]):
         cell = (
             (np.uint16(hsv[i, j, 0] >> 3) << 10)
             | (np.uint16(hsv[i, j, 1] >> 3) << 5)
@@ -50,6 +51,17 @@ def _look_up_row(hsv: np.ndarray, i: int, lut: np.ndarray, row: np.ndarray) -> N
         )
         for k in range(n):
             row[j * n + k] = lut[cell, k]
+
+
+@njit(cache=True)
+def _look_up_row(hsv: np.ndarray, i: int, lut: np.ndarray, row: np.ndarray) -> None:
+    """`_look_up` of one image row, flat (W * n). With the built-in palette's label count
+    the count is a constant the compiler unrolls the copy for (half the time)."""
+    n = lut.shape[1]
+    if n == _PALETTE_LABELS:
+        _look_up_row_of(hsv, i, lut, row, _PALETTE_LABELS)
+    else:
+        _look_up_row_of(hsv, i, lut, row, n)
 
 
 @njit(cache=True)
