@@ -13,6 +13,7 @@ only inside its projected bounding box.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -41,25 +42,32 @@ def ray_cones(x: np.ndarray, y: np.ndarray, h: int, w: int, tile_px: int) -> np.
     """(TH, TW, 6) per tile of `tile_px` square (the last ones cut by the image's edge): the
     unit axis of the cone that holds the rays (x, y, 1) of its pixels (their mean
     direction), its half-angle, with a 1e-5 rad margin over the widest pixel's angle for
-    the kernels' float32 rays, and the half-angle's cosine and sine
-    (`raycast_kernels.near_pixels`)."""
+    the kernels' float32 rays (the angle's arccos in float64 is good to 1e-13 rad here),
+    and the half-angle's cosine and sine (`raycast_kernels.near_pixels`)."""
     th, tw = -(-h // tile_px), -(-w // tile_px)
     rays = np.full((th * tile_px, tw * tile_px, 3), np.nan)
     rays[:h, :w, 0] = np.asarray(x, np.float64).reshape(h, w)
     rays[:h, :w, 1] = np.asarray(y, np.float64).reshape(h, w)
     rays[:h, :w, 2] = 1.0
-    rays /= np.linalg.norm(rays, axis=2, keepdims=True)
+    rays /= np.sqrt((rays * rays).sum(axis=2, keepdims=True))
     tiles = rays.reshape(th, tile_px, tw, tile_px, 3).transpose(0, 2, 1, 3, 4)
     tiles = tiles.reshape(th, tw, tile_px * tile_px, 3)
     axis = np.nanmean(tiles, axis=2)
-    axis /= np.linalg.norm(axis, axis=2, keepdims=True)
-    # the angle of each pixel's ray to the axis, by atan2 (acos loses small angles)
-    cross = np.linalg.norm(np.cross(tiles, axis[:, :, None, :]), axis=3)
-    dot = np.einsum("ijkc,ijc->ijk", tiles, axis)
-    half = np.nanmax(np.arctan2(cross, dot), axis=2) + 1e-5
-    return np.ascontiguousarray(
-        np.concatenate([axis, half[..., None], np.cos(half)[..., None], np.sin(half)[..., None]], 2)
-    )
+    axis /= np.sqrt((axis * axis).sum(axis=2, keepdims=True))
+    widest = np.nanmin((tiles * axis[:, :, None, :]).sum(axis=3), axis=2)
+    half = np.arccos(np.clip(widest, -1.0, 1.0)) + 1e-5
+    cones = np.concatenate([axis, np.stack([half, np.cos(half), np.sin(half)], axis=2)], 2)
+    return np.ascontiguousarray(cones)
+
+
+@functools.lru_cache(maxsize=4)
+def _lens_cones(lens: Lens) -> np.ndarray:
+    """`ray_cones` of a lens's float32 pixel rays, once per lens in a process: a campaign's
+    flights share their lens (27 ms each otherwise). Read-only."""
+    rays = lens.pixel_rays().astype(np.float32)
+    cones = ray_cones(rays[..., 0], rays[..., 1], lens.height_px, lens.width_px, TILE_PX)
+    cones.flags.writeable = False
+    return cones
 
 
 def _dome_corners(dome: tuple[float, float, float, float]) -> np.ndarray:
@@ -122,7 +130,7 @@ class RaycastRenderer:
         self._x = np.ascontiguousarray(self.normalised[..., 0].reshape(-1), np.float32)
         self._y = np.ascontiguousarray(self.normalised[..., 1].reshape(-1), np.float32)
         self._ray_len = np.sqrt(1.0 + self._x**2 + self._y**2).reshape(h, w)  # |f + x r + y d|
-        self._cones = ray_cones(self._x, self._y, h, w, TILE_PX)
+        self._cones = _lens_cones(lens)
         self._near = np.empty(h * w, np.int64)  # an object's pixels to solve (`_near_pixels`)
         self._noise = [
             self.rng.normal(0.0, self.opt.noise_std, (h, w, 3)).astype(np.float32)
