@@ -5,10 +5,11 @@ the ground on the sun's far side), stop signs as red octagons with a white rim o
 facing the scenario's start (from behind, a bare grey plate: labelled as the pole).
 Returns the image and the per-pixel truth labels it shows (for segmentation accuracy).
 
-Cost at 352x352 on this machine: 4.2-4.4 ms a frame median in its slow hours (`safenav bench
-render`); the rays' ground hits and the objects are compiled loops (`raycast_kernels`), each
-pixel's ray made where it is used, the ground's colours one `cv2.remap`, each object solved
-only inside its projected bounding box.
+Cost at 352x352 on this machine: 1.5-2.7 ms a frame median (`safenav bench render`); the
+rays' ground hits and the objects are compiled loops (`raycast_kernels`), each pixel's ray
+made where it is used, the ground's colours one `cv2.remap`, each object solved only inside
+its projected bounding box and there only at the tiles whose ray cones can meet its
+bounding ball.
 """
 
 from __future__ import annotations

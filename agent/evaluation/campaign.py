@@ -36,7 +36,7 @@ class Trial:
     faults: tuple[tuple[tuple[str, Any], ...], ...] = ()  # added to the scenario's own
     fault_set: str = ""
     vehicle: str | None = None  # the simulated vehicle, when not the scenario's
-    figures: bool = True  # each trial's three report figures (a fifth of a trial's time)
+    figures: bool = True  # each trial's three report figures (a third of a trial's time)
 
     @property
     def dir(self) -> Path:
