@@ -160,9 +160,9 @@ def dome(
     r2, h2 = r * r, hgt * hgt
     four, two = np.float32(4.0), np.float32(2.0)
     for i in range(count):
-        k = pixels[i]
-        v, u = k // width_px, k % width_px
-        d0, d1, d2 = _ray(x, y, k, right, down, forward)
+        px = pixels[i]
+        v, u = px // width_px, px % width_px
+        d0, d1, d2 = _ray(x, y, px, right, down, forward)
         dz = d2 * kf
         a = d0 * d0 + d1 * d1 + dz * dz  # float32
         b = 2 * (o0 * d0 + o1 * d1 + oz * dz)
@@ -231,9 +231,9 @@ def sign(
     four, two = np.float32(4.0), np.float32(2.0)
     sqrt2 = math.sqrt(2)
     for i in range(count):
-        k = pixels[i]
-        v, u = k // width_px, k % width_px
-        d0, d1, d2 = _ray(x, y, k, right, down, forward)
+        px = pixels[i]
+        v, u = px // width_px, px % width_px
+        d0, d1, d2 = _ray(x, y, px, right, down, forward)
         a = d0 * d0 + d1 * d1  # float32
         b = 2 * (ox * d0 + oy * d1)
         disc = b * b - (four * a) * cc

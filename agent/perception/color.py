@@ -19,24 +19,6 @@ from .histogram import BINS, ColourHistogram
 from .palette import DEFAULT_PALETTE, LabelColour
 from .segmenter import SegmenterError, check_frame
 
-
-@njit(cache=True)
-def _look_up(hsv: np.ndarray, lut: np.ndarray, out: np.ndarray) -> None:
-    """out[i, j] = lut[cell of hsv[i, j]]: `histogram.colour_cells` and numpy's take in
-    one pass (the same cells: each channel's top 5 bits, hue, saturation, value)."""
-    rows, cols, _ = hsv.shape
-    n = lut.shape[1]
-    for i in range(rows):
-        for j in range(cols):
-            cell = (
-                (np.uint16(hsv[i, j, 0] >> 3) << 10)
-                | (np.uint16(hsv[i, j, 1] >> 3) << 5)
-                | np.uint16(hsv[i, j, 2] >> 3)
-            )
-            for k in range(n):
-                out[i, j, k] = lut[cell, k]
-
-
 _PALETTE_LABELS = len(DEFAULT_PALETTE)  # the built-in palette's label count
 
 
@@ -55,13 +37,24 @@ def _look_up_row_of(hsv: np.ndarray, i: int, lut: np.ndarray, row: np.ndarray, n
 
 @njit(cache=True)
 def _look_up_row(hsv: np.ndarray, i: int, lut: np.ndarray, row: np.ndarray) -> None:
-    """`_look_up` of one image row, flat (W * n). With the built-in palette's label count
+    """Image row i's lookup, flat (W * n). With the built-in palette's label count
     the count is a constant the compiler unrolls the copy for (half the time)."""
     n = lut.shape[1]
     if n == _PALETTE_LABELS:
         _look_up_row_of(hsv, i, lut, row, _PALETTE_LABELS)
     else:
         _look_up_row_of(hsv, i, lut, row, n)
+
+
+@njit(cache=True)
+def _look_up(hsv: np.ndarray, lut: np.ndarray, out: np.ndarray) -> None:
+    """out[i, j] = lut[cell of hsv[i, j]]: `histogram.colour_cells` and numpy's take in
+    one pass (the same cells: each channel's top 5 bits, hue, saturation, value), row by
+    row (`_look_up_row`); `out` (H, W, n) C-contiguous."""
+    rows = hsv.shape[0]
+    flat = out.reshape((rows, -1))
+    for i in range(rows):
+        _look_up_row(hsv, i, lut, flat[i])
 
 
 @njit(cache=True)
