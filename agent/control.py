@@ -47,7 +47,8 @@ def track(
     traj: Trajectory, t_rel_s: float, est: Estimate, gains: TrackerGains, last_yaw_deg: float
 ) -> VelocitySetpoint:
     """Velocity setpoint to follow `traj` at `t_rel_s` from estimate `est`: the reference
-    velocity `gains.lead_s` ahead plus feedback on the position error now."""
+    velocity `gains.lead_s` ahead plus feedback on the position error now, held under the
+    reference's speed or the creep next to a stop sign (`Trajectory.creep`)."""
     ref_pos, ref_vel = traj.sample(t_rel_s)
     if gains.lead_s > 0:
         ref_vel = traj.sample(t_rel_s + gains.lead_s)[1]
@@ -60,6 +61,12 @@ def track(
     if norm > gains.max_correction_m_s:
         corr *= gains.max_correction_m_s / norm
     vn, ve = (ref_vel + corr).tolist()
+    creep = traj.creep_m_s(t_rel_s)  # at a stop sign feedback may not speed the vehicle up
+    speed = math.hypot(vn, ve)
+    if creep is not None:
+        cap = max(creep, math.hypot(ref_vel[0], ref_vel[1]))
+        if speed > cap:
+            vn, ve = vn * cap / speed, ve * cap / speed
     vd = gains.kp_alt_per_s * (traj.down_m - est.pos_ned_m[2])
     speed_ref = math.hypot(ref_vel[0], ref_vel[1])
     yaw = math.degrees(math.atan2(ref_vel[1], ref_vel[0])) if speed_ref > 0.1 else last_yaw_deg

@@ -24,7 +24,7 @@ from ..signals import MapView, held_labels, params_for, signals_along
 from .grid_planner import GridPlanner
 from .problem import Planner, Problem, StartInLethal, crop
 from .screening import Screener, ScreeningFailed, ScreeningResult
-from .trajectory import Trajectory, parameterise, stops_at_signs
+from .trajectory import Creep, Trajectory, parameterise, stops_at_signs
 
 
 @dataclass(frozen=True)
@@ -42,6 +42,10 @@ class RouteSettings:
     # belief's `stop_obs` stays at the rule's 3 m, so a hover 3-4 m from a sign asks nothing
     # of PX4's hover speed (the reverted range margin, commit ec76d2c)
     stop_approach_m: float = 4.0
+    # a stop's approach within this distance of its sign never speeds up again once slow
+    # (`trajectory.Creep`): rule 4.2's 1 m, the mapped sign's error (~0.6 m) and PX4's
+    # estimate error (0.4 m between PX4's belief and SIH's truth at the sign in that flight)
+    creep_zone_m: float = 2.0
     escape_max_m: float = 3.0
     initial_vel_ne_m_s: tuple[float, float] = (0.0, 0.0)  # the vehicle's velocity at the start
     # the rest of a stop-sign pause the vehicle is in (it stopped at a sign, which served it,
@@ -119,6 +123,22 @@ def nearest_free(problem: Problem, max_m: float) -> tuple[float, float] | None:
     return problem.centre(int(ii[i, j]), int(jj[i, j]))
 
 
+# a creep is half of `stopped`, and "slow" 1.5 x `stopped`: PX4's truth flies up to 30 %
+# off its estimate (`PX4_SPEED_ERROR_FRACTION`). Under 0.1 m/s (`stopped` under 0.72 km/h:
+# our simulated vehicle's 0.2 km/h) a creep is too slow to fly, and a vehicle that holds
+# such a `stopped` to its estimate is past it within millimetres of moving off: no creep
+# there (its flights are unchanged)
+MIN_CREEP_M_S = 0.1
+
+
+def creep_for(mode: ModeRules, signs: Sequence[tuple[float, float]], zone_m: float) -> Creep | None:
+    """The creep to the mode's stop-sign stops (None where `stopped` is too low for one)."""
+    speed = 0.5 * mode.stopped_kph / 3.6
+    if speed < MIN_CREEP_M_S or not signs:
+        return None
+    return Creep(tuple((float(a), float(b)) for a, b in signs), zone_m, speed, 3.0 * speed)
+
+
 def commit_distance_m(settings: RouteSettings) -> float:
     """How far ahead a route commits the vehicle: its braking distance at the route speed
     plus the distance flown in the reaction time (`screening.commit_problems`)."""
@@ -168,6 +188,7 @@ def plan_route(
             goal_ne_m,
         )
     view = HiddenSigns(view, served_signs, 1.5)
+    creep = creep_for(mode, view.stop_signs, settings.creep_zone_m)
     pause = pause_s(mode)
     stop_pause = pause + settings.pause_margin_s if pause > 0 else 0.0
 
@@ -198,6 +219,7 @@ def plan_route(
             settings.dt_s,
             stops,
             initial_speed_m_s=v0,
+            creep=creep,
         )
 
     sig_params = params_for(mode.stopped_kph, optimistic=True)

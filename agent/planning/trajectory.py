@@ -3,7 +3,8 @@
 Speeds stay under the cap and under a corner limit at each turn, accelerations under the
 limit (forward/backward passes over arc length), the trajectory starts and ends at rest,
 and it comes to a full stop for the given duration at each stop point (rule 4.2),
-decelerating into it (rule 4.1).
+decelerating into it (rule 4.1). Near a stop sign a stop's approach never speeds up again
+once slow, except to a creep under `stopped` (`Creep`).
 """
 
 from __future__ import annotations
@@ -22,6 +23,10 @@ class Trajectory:
     vel_ne_m_s: np.ndarray  # (k, 2)
     down_m: float  # altitude to hold (NED down, negative above home)
     stops: tuple[tuple[float, float], ...] = ()  # (t_start, t_end) of each full stop
+    # (t_start, t_end, creep m/s): each stop's approach within the zone of its sign and its
+    # pause (`Creep`); the tracker's whole command, feedback included, stays under the
+    # larger of the creep and the reference's speed there
+    creep: tuple[tuple[float, float, float], ...] = ()
 
     @property
     def duration_s(self) -> float:
@@ -42,6 +47,36 @@ class Trajectory:
     def speed_m_s(self) -> np.ndarray:
         return np.hypot(self.vel_ne_m_s[:, 0], self.vel_ne_m_s[:, 1])
 
+    def creep_m_s(self, t: float) -> float | None:
+        """The creep at time t: in a stop's approach next to a sign and its pause, the
+        tracker's command stays under the larger of it and the reference's speed (None
+        elsewhere)."""
+        return next((c for a, b, c in self.creep if a <= t <= b), None)
+
+
+@dataclass(frozen=True)
+class Creep:
+    """How a stop next to a stop sign is approached. Rule 4.2's pause starts at the first
+    sample the vehicle is within 1 m of the sign under `stopped`: an approach that is slow
+    there and then speeds up breaks it. On PX4 (`stopped` 1.5 km/h):
+    - a replan 1.1 m from the sign with the vehicle passing at 3 km/h made a 0.7 m hop to
+      the new stop point; PX4 lags, so it crossed the 1 m ring at 1.26 km/h while still
+      speeding up, and reached 1.56 km/h (a CI flight);
+    - a vehicle that overshot its stop was pulled back by the tracker's feedback at up to
+      2.1 km/h after its pause had started;
+    - in low battery (3 km/h) the route speed is 1.76 km/h and PX4's truth 1.3 km/h: the
+      vehicle cruised into the ring "stopped" and flew on at up to 1.86 km/h.
+    So within `zone_m` of the sign, before its stop, the planned speed never rises again
+    once it fell, and once under `slow_m_s` (too close to `stopped` for PX4's true speed to
+    stay on one side of it) it is a creep, `speed_m_s` (half of `stopped`). From the zone's
+    edge to the pause's end the tracker's whole command stays under the larger of the
+    reference's speed and `speed_m_s`."""
+
+    signs_ne_m: tuple[tuple[float, float], ...]
+    zone_m: float
+    speed_m_s: float
+    slow_m_s: float
+
 
 def parameterise(
     path_ne_m: np.ndarray,
@@ -52,10 +87,12 @@ def parameterise(
     stops: tuple[tuple[int, float], ...] = (),
     ds_m: float = 0.02,
     initial_speed_m_s: float = 0.0,
+    creep: Creep | None = None,
 ) -> Trajectory:
     """`path_ne_m` (m, 2) waypoints; `stops` as (waypoint index, duration s);
     `initial_speed_m_s`: the speed along the path at its start (a replan in motion starts
-    at the vehicle's speed instead of from rest; capped at `speed_m_s`)."""
+    at the vehicle's speed instead of from rest; capped at `speed_m_s`); `creep`: how the
+    stops next to stop signs are approached."""
     path = np.asarray(path_ne_m, dtype=float)
     if path.ndim != 2 or path.shape[1] != 2 or len(path) < 1:
         raise ValueError(f"path must be (m, 2) waypoints, got shape {path.shape}")
@@ -95,6 +132,11 @@ def parameterise(
     for i in stop_idx:
         vmax[i] = 0.0
     v = _accel_limited(s, vmax, accel_m_s2)
+    zone_from: dict[int, int] = {}  # stop sample -> the arc sample its sign's zone starts at
+    if creep is not None and stop_idx:
+        pos_s = np.column_stack([np.interp(s, cum, path[:, i]) for i in range(2)])
+        zone_from = _approach_caps(v, vmax, pos_s, sorted(stop_idx), creep)
+        v = _accel_limited(s, vmax, accel_m_s2)
     # time at each arc-length sample; dwell inserted at the stop samples
     ds = np.diff(s)
     vm = v[:-1] + v[1:]
@@ -105,6 +147,11 @@ def parameterise(
     for i, d in sorted(stop_idx.items()):
         windows.append((float(t_arc[i] + offset[i]), float(t_arc[i] + offset[i] + d)))
         offset[i + 1 :] += d
+    cap = creep.speed_m_s if creep is not None else 0.0
+    creeps = tuple(
+        (float(t_arc[k] + offset[k]), float(t_arc[i] + offset[i] + stop_idx[i]), cap)
+        for i, k in sorted(zone_from.items())
+    )
     # each stop sample appears twice in time: arrival and departure
     times, arcs, speeds = [], [], []
     for i in range(len(s)):
@@ -128,7 +175,33 @@ def parameterise(
     direction = path[seg_i + 1] - path[seg_i]
     direction /= np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-12)
     vel = direction * v_t[:, None]
-    return Trajectory(t_grid, pos, vel, down_m, tuple(windows))
+    return Trajectory(t_grid, pos, vel, down_m, tuple(windows), creeps)
+
+
+def _approach_caps(
+    v: np.ndarray, vmax: np.ndarray, pos_s: np.ndarray, stop_samples: list[int], creep: Creep
+) -> dict[int, int]:
+    """Lower `vmax` (in place) over each stop's approach within `creep.zone_m` of its sign
+    (the sign nearest to the stop point) so that the profile `v` never rises again there,
+    except up to the creep. Returns, for each stop next to a sign, the arc sample its
+    approach enters the zone at (the start of its capped command)."""
+    zone_from: dict[int, int] = {}
+    if not creep.signs_ne_m:
+        return zone_from
+    signs = np.asarray(creep.signs_ne_m, float).reshape(-1, 2)
+    prev = 0
+    for i in stop_samples:
+        sign = signs[int(np.argmin(np.linalg.norm(signs - pos_s[i], axis=1)))]
+        near = np.linalg.norm(pos_s[prev : i + 1] - sign, axis=1) <= creep.zone_m
+        if near[-1]:
+            far = np.flatnonzero(~near)
+            j0 = prev + (int(far[-1]) + 1 if len(far) else 0)
+            run = np.minimum.accumulate(v[j0 : i + 1])
+            cap = np.where(run >= creep.slow_m_s, run, creep.speed_m_s)
+            vmax[j0 : i + 1] = np.minimum(vmax[j0 : i + 1], cap)
+            zone_from[i] = j0
+        prev = i
+    return zone_from
 
 
 def corner_speeds(path: np.ndarray, speed_m_s: float, floor: float = 0.1) -> np.ndarray:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -12,7 +13,7 @@ from hypothesis import strategies as st
 from agent.control import Shield, ShieldLimits, StaleGuard, TrackerGains, track
 from agent.estimation import Estimate
 from agent.link import VelocitySetpoint
-from agent.planning.trajectory import parameterise
+from agent.planning.trajectory import Creep, parameterise, stops_at_signs
 
 
 def test_shield_clamps_over_limit_speed():
@@ -109,6 +110,34 @@ def test_tracker_leads_the_reference_velocity_by_the_response_time():
         assert plain.north_m_s == pytest.approx(float(tr.sample(t)[1][0]), abs=1e-9)
         assert led.north_m_s == pytest.approx(float(tr.sample(t + 0.35)[1][0]), abs=1e-9)
         assert led.north_m_s < plain.north_m_s  # braking: the led command is slower
+
+
+def test_next_to_a_stop_sign_feedback_never_speeds_the_command_over_the_creep():
+    """An overshot stop (PX4 lags) was pulled back at 2.1 km/h after its pause had started;
+    within a creep window the whole command is under the reference's speed or the creep."""
+    sign, creep = (10.0, 0.5), Creep(((10.0, 0.5),), 2.0, 0.2, 0.6)
+    p, stops = stops_at_signs(np.array([[0.0, 0.0], [20.0, 0.0]]), [sign], 3.5)
+    tr = parameterise(p, 1.0, 0.5, -5.0, 0.1, stops, creep=creep)
+    plain = dataclasses.replace(tr, creep=())  # the same reference without its cap
+    ((a, b, cap),) = tr.creep
+    assert a < tr.stops[0][0] < b == tr.stops[0][1] and cap == 0.2
+    for t in np.arange(a, b, 0.25):
+        ref_pos, ref_vel = tr.sample(t)
+        for off in ((0.8, 0.0), (-0.8, 0.3), (0.0, -0.7)):  # overshot, behind, beside
+            est = Estimate(
+                t, (ref_pos[0] + off[0], ref_pos[1] + off[1], -5.0), (0, 0, 0), np.eye(6)
+            )
+            sp = track(tr, t, est, TrackerGains(), 0.0)
+            speed = math.hypot(sp.north_m_s, sp.east_m_s)
+            assert speed <= max(0.2, float(np.hypot(*ref_vel))) + 1e-9
+            if tr.stops[0][0] <= t:  # the premise: the plain pull-back at the stop
+                free = track(plain, t, est, TrackerGains(), 0.0)
+                assert math.hypot(free.north_m_s, free.east_m_s) > 0.5  # 0.8 x 0.7 m
+    # outside the window the tracker is the plain one
+    t = a - 1.0
+    ref_pos, _ = tr.sample(t)
+    est = Estimate(t, (ref_pos[0] - 0.5, ref_pos[1], -5.0), (0, 0, 0), np.eye(6))
+    assert track(tr, t, est, TrackerGains(), 0.0) == track(plain, t, est, TrackerGains(), 0.0)
 
 
 def test_bad_path_is_refused():

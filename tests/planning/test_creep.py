@@ -1,0 +1,122 @@
+"""A stop next to a stop sign is approached so that rule 4.2 cannot start its pause early:
+within the sign's zone the planned speed never rises again once it fell, and once slow it
+is a creep under `stopped` (`trajectory.Creep`, PX4's rules only). Pure: the planned
+profiles; the tracker's cap is in tests/flight/test_control.py."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from agent.planning.route import RouteSettings, creep_for
+from agent.planning.trajectory import Creep, Trajectory, parameterise, stops_at_signs
+from agent.rules import load_rules
+
+CONFIG = Path(__file__).resolve().parents[2] / "config"
+PX4 = load_rules(CONFIG / "rules-px4-sih.yaml")
+SIGN = (17.2, 1.0)
+PAUSE_S = 3.5
+
+
+def _creep(mode: str = "normal") -> Creep:
+    c = creep_for(PX4.modes[mode], [SIGN], RouteSettings(speed_m_s=1.0, down_m=-5).creep_zone_m)
+    assert c is not None
+    return c
+
+
+def _route(path: list[list[float]], speed: float, v0: float, creep: Creep | None) -> Trajectory:
+    p, stops = stops_at_signs(np.array(path, float), [SIGN], PAUSE_S, 4.0)
+    return parameterise(p, speed, 0.5, -5.0, 0.1, stops, initial_speed_m_s=v0, creep=creep)
+
+
+def _before_stop(tr: Trajectory) -> np.ndarray:
+    return tr.speed_m_s[tr.t_s < tr.stops[0][0]]
+
+
+def test_the_creep_is_half_of_px4s_stopped_and_absent_for_our_vehicles_rules() -> None:
+    c = _creep()
+    assert PX4.modes["normal"].stopped_kph == 1.5
+    assert abs(c.speed_m_s * 3.6 - 0.75) < 1e-9
+    assert c.slow_m_s > PX4.modes["normal"].stopped_kph / 3.6
+    ours = load_rules(CONFIG / "rules.yaml")
+    assert ours.modes["normal"].stopped_kph == 0.2
+    assert creep_for(ours.modes["normal"], [SIGN], 2.0) is None  # 0.1 km/h: too slow to fly
+    assert creep_for(PX4.modes["normal"], [], 2.0) is None
+
+
+def test_a_hop_from_rest_next_to_a_sign_is_a_creep_under_stopped() -> None:
+    """The CI flight's replan: 1.2 m from the sign, its stop 0.5 m from it. Planned as a
+    0.7 m hop it peaked at 1.76 km/h, over `stopped`, after the ring."""
+    path = [[17.59, 0.08], [29.62, 1.88], [40.0, 0.0]]
+    hop = _route(path, 0.81, 0.0, None)
+    assert _before_stop(hop).max() * 3.6 > 1.5  # the premise
+    tr = _route(path, 0.81, 0.0, _creep())
+    assert _before_stop(tr).max() <= _creep().speed_m_s + 1e-9
+    # the tracker's cap runs from the route's start to the end of the pause
+    assert len(tr.creep) == 1
+    a, b, c = tr.creep[0]
+    assert a == 0.0 and abs(b - tr.stops[0][1]) < 1e-9 and c == _creep().speed_m_s
+    assert tr.creep_m_s(tr.stops[0][1] + 0.2) is None
+
+
+def test_a_slow_cruise_into_the_zone_becomes_a_creep() -> None:
+    """Low battery on PX4: 0.49 m/s (1.76 km/h) is too close to `stopped` for the truth to
+    stay above it; inside the zone the route creeps, outside it is the plain route."""
+    path = [[5.0, 0.0], [29.62, 1.88], [40.0, 0.0]]
+    plain = _route(path, 0.49, 0.0, None)
+    tr = _route(path, 0.49, 0.0, _creep("low_battery"))
+    d = np.hypot(tr.pos_ne_m[:, 0] - SIGN[0], tr.pos_ne_m[:, 1] - SIGN[1])
+    before = tr.t_s < tr.stops[0][0]
+    zone = before & (d <= 2.0)
+    assert tr.speed_m_s[zone][5:].max() <= _creep().speed_m_s + 1e-9
+    far = tr.t_s < tr.t_s[zone][0] - 3.0  # before the braking into the creep
+    n = int(far.sum())
+    assert n > 50
+    np.testing.assert_array_equal(tr.speed_m_s[:n], plain.speed_m_s[:n])
+
+
+def test_a_fast_approach_brakes_as_before_and_creeps_only_at_its_end() -> None:
+    path = [[5.0, 0.0], [29.62, 1.88], [40.0, 0.0]]
+    plain = _route(path, 0.81, 0.0, None)
+    tr = _route(path, 0.81, 0.0, _creep())
+    v = _before_stop(tr)
+    top = int(np.argmax(v))
+    assert v[top] > 0.8  # cruising at the route speed
+    slow = top + int(np.flatnonzero(v[top:] < _creep().slow_m_s)[0])
+    assert np.all(np.diff(v[slow:]) <= 1e-9)  # braking on through the slow band
+    crept = slow + int(np.flatnonzero(v[slow:] <= _creep().speed_m_s + 1e-9)[0])
+    assert tr.stops[0][0] - tr.t_s[crept] > 0.5  # then a creep, not a stop from the brake
+    # the braking from the route speed starts where it did; the creep adds under 2 s
+    assert tr.stops[0][0] - plain.stops[0][0] < 2.0
+    assert np.flatnonzero(v < 0.8)[0] == np.flatnonzero(_before_stop(plain) < 0.8)[0]
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    start_n=st.floats(12.0, 17.9),
+    start_e=st.floats(-1.5, 1.5),
+    via_e=st.floats(-2.0, 3.0),
+    speed=st.floats(0.3, 1.2),
+    v0=st.floats(0.0, 1.2),
+)
+def test_in_the_zone_the_planned_speed_never_rises_except_to_the_creep(
+    start_n: float, start_e: float, via_e: float, speed: float, v0: float
+) -> None:
+    c = _creep()
+    tr = _route([[start_n, start_e], [24.0, via_e], [40.0, 0.0]], speed, v0, c)
+    # still a trajectory the controller can fly: under the speed, accelerations limited
+    assert tr.speed_m_s.max() <= speed + 1e-9
+    assert np.abs(np.diff(tr.speed_m_s)).max() <= 0.5 * 0.1 * 1.05 + 1e-9
+    if not tr.stops:
+        return
+    d = np.hypot(tr.pos_ne_m[:, 0] - SIGN[0], tr.pos_ne_m[:, 1] - SIGN[1])
+    before = np.flatnonzero(tr.t_s < tr.stops[0][0])
+    far = before[d[before] > c.zone_m]
+    first = int(far[-1]) + 1 if len(far) else 0
+    v = tr.speed_m_s[first : before[-1] + 1] if len(before) else np.zeros(0)
+    low = np.minimum.accumulate(v) if len(v) else v
+    for k in range(1, len(v)):
+        assert v[k] <= max(low[k - 1], c.speed_m_s) + 1e-6, (k, v[k], low[k - 1])
