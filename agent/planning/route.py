@@ -123,20 +123,30 @@ def nearest_free(problem: Problem, max_m: float) -> tuple[float, float] | None:
     return problem.centre(int(ii[i, j]), int(jj[i, j]))
 
 
-# a creep is half of `stopped`, and "slow" 1.5 x `stopped`: PX4's truth flies up to 30 %
-# off its estimate (`PX4_SPEED_ERROR_FRACTION`). Under 0.1 m/s (`stopped` under 0.72 km/h:
-# our simulated vehicle's 0.2 km/h) a creep is too slow to fly, and a vehicle that holds
-# such a `stopped` to its estimate is past it within millimetres of moving off: no creep
-# there (its flights are unchanged)
+# a creep is a third of `stopped` and "slow" 1.5 x `stopped`. PX4 holds its estimate at the
+# command while the truth flies the command minus the estimate's error: up to ~1 km/h on
+# our vehicle fitted to SIH (0.115 m/s RMS per axis). At half of `stopped` (0.75 km/h) the
+# truth crept at 1.0-1.5 km/h and broke R4.2 in one of four approaches
+# (tests/flight/test_stop_creep.py). Under 0.1 m/s (`stopped` under 1.08 km/h: our
+# simulated vehicle's 0.2 km/h) a creep is too slow to fly, and a vehicle that holds such a
+# `stopped` to its estimate is past it within millimetres of moving off: no creep there
+# (its flights are unchanged)
+CREEP_OF_STOPPED = 1 / 3
+SLOW_OF_STOPPED = 1.5
 MIN_CREEP_M_S = 0.1
 
 
 def creep_for(mode: ModeRules, signs: Sequence[tuple[float, float]], zone_m: float) -> Creep | None:
     """The creep to the mode's stop-sign stops (None where `stopped` is too low for one)."""
-    speed = 0.5 * mode.stopped_kph / 3.6
+    stopped_m_s = mode.stopped_kph / 3.6
+    speed = CREEP_OF_STOPPED * stopped_m_s
     if speed < MIN_CREEP_M_S or not signs:
         return None
-    return Creep(tuple((float(a), float(b)) for a, b in signs), zone_m, speed, 3.0 * speed)
+    signs_ne_m = tuple((float(a), float(b)) for a, b in signs)
+    # the departure creeps for the rule's pause: a truth that reached the ring late in the
+    # pause (the estimate drifted) still has its 3 s under `stopped`
+    depart_m = speed * pause_s(mode)
+    return Creep(signs_ne_m, zone_m, speed, SLOW_OF_STOPPED * stopped_m_s, depart_m)
 
 
 def commit_distance_m(settings: RouteSettings) -> float:

@@ -4,7 +4,7 @@ Speeds stay under the cap and under a corner limit at each turn, accelerations u
 limit (forward/backward passes over arc length), the trajectory starts and ends at rest,
 and it comes to a full stop for the given duration at each stop point (rule 4.2),
 decelerating into it (rule 4.1). Near a stop sign a stop's approach never speeds up again
-once slow, except to a creep under `stopped` (`Creep`).
+once slow, except to a creep well under `stopped` (`Creep`).
 """
 
 from __future__ import annotations
@@ -65,17 +65,21 @@ class Creep:
     - a vehicle that overshot its stop was pulled back by the tracker's feedback at up to
       2.1 km/h after its pause had started;
     - in low battery (3 km/h) the route speed is 1.76 km/h and PX4's truth 1.3 km/h: the
-      vehicle cruised into the ring "stopped" and flew on at up to 1.86 km/h.
+      vehicle cruised into the ring "stopped" and flew on at up to 1.86 km/h;
+    - PX4's estimate drifts in a pause: the truth reached the ring 1 s before the pause's
+      end, and the vehicle moved off at 2 km/h.
     So within `zone_m` of the sign, before its stop, the planned speed never rises again
     once it fell, and once under `slow_m_s` (too close to `stopped` for PX4's true speed to
-    stay on one side of it) it is a creep, `speed_m_s` (half of `stopped`). From the zone's
-    edge to the pause's end the tracker's whole command stays under the larger of the
-    reference's speed and `speed_m_s`."""
+    stay on one side of it) it is a creep, `speed_m_s` (a third of `stopped`); the first
+    `depart_m` after the stop is a creep too. From the zone's edge to the end of the
+    departure's creep the tracker's whole command stays under the larger of the reference's
+    speed and `speed_m_s`."""
 
     signs_ne_m: tuple[tuple[float, float], ...]
     zone_m: float
     speed_m_s: float
     slow_m_s: float
+    depart_m: float = 0.0
 
 
 def parameterise(
@@ -132,10 +136,10 @@ def parameterise(
     for i in stop_idx:
         vmax[i] = 0.0
     v = _accel_limited(s, vmax, accel_m_s2)
-    zone_from: dict[int, int] = {}  # stop sample -> the arc sample its sign's zone starts at
+    capped: dict[int, tuple[int, int]] = {}  # stop sample -> its capped command's arc samples
     if creep is not None and stop_idx:
         pos_s = np.column_stack([np.interp(s, cum, path[:, i]) for i in range(2)])
-        zone_from = _approach_caps(v, vmax, pos_s, sorted(stop_idx), creep)
+        capped = _approach_caps(s, v, vmax, pos_s, sorted(stop_idx), creep)
         v = _accel_limited(s, vmax, accel_m_s2)
     # time at each arc-length sample; dwell inserted at the stop samples
     ds = np.diff(s)
@@ -148,9 +152,10 @@ def parameterise(
         windows.append((float(t_arc[i] + offset[i]), float(t_arc[i] + offset[i] + d)))
         offset[i + 1 :] += d
     cap = creep.speed_m_s if creep is not None else 0.0
+    end = {i: t_arc[i] + offset[i] + d for i, d in stop_idx.items()}  # each pause's end
     creeps = tuple(
-        (float(t_arc[k] + offset[k]), float(t_arc[i] + offset[i] + stop_idx[i]), cap)
-        for i, k in sorted(zone_from.items())
+        (float(t_arc[a] + offset[a]), float(max(end[i], t_arc[b] + offset[b])), cap)
+        for i, (a, b) in sorted(capped.items())
     )
     # each stop sample appears twice in time: arrival and departure
     times, arcs, speeds = [], [], []
@@ -179,18 +184,25 @@ def parameterise(
 
 
 def _approach_caps(
-    v: np.ndarray, vmax: np.ndarray, pos_s: np.ndarray, stop_samples: list[int], creep: Creep
-) -> dict[int, int]:
+    s: np.ndarray,
+    v: np.ndarray,
+    vmax: np.ndarray,
+    pos_s: np.ndarray,
+    stop_samples: list[int],
+    creep: Creep,
+) -> dict[int, tuple[int, int]]:
     """Lower `vmax` (in place) over each stop's approach within `creep.zone_m` of its sign
     (the sign nearest to the stop point) so that the profile `v` never rises again there,
-    except up to the creep. Returns, for each stop next to a sign, the arc sample its
-    approach enters the zone at (the start of its capped command)."""
-    zone_from: dict[int, int] = {}
+    except up to the creep, and to the creep over the first `creep.depart_m` after it.
+    Returns, for each stop next to a sign, the arc samples its capped command runs between
+    (the approach's entry into the zone, the end of the departure's creep)."""
+    window: dict[int, tuple[int, int]] = {}
     if not creep.signs_ne_m:
-        return zone_from
+        return window
     signs = np.asarray(creep.signs_ne_m, float).reshape(-1, 2)
+    bounds = [*stop_samples, len(s) - 1]
     prev = 0
-    for i in stop_samples:
+    for n, i in enumerate(stop_samples):
         sign = signs[int(np.argmin(np.linalg.norm(signs - pos_s[i], axis=1)))]
         near = np.linalg.norm(pos_s[prev : i + 1] - sign, axis=1) <= creep.zone_m
         if near[-1]:
@@ -199,9 +211,11 @@ def _approach_caps(
             run = np.minimum.accumulate(v[j0 : i + 1])
             cap = np.where(run >= creep.slow_m_s, run, creep.speed_m_s)
             vmax[j0 : i + 1] = np.minimum(vmax[j0 : i + 1], cap)
-            zone_from[i] = j0
+            j1 = min(int(np.searchsorted(s, s[i] + creep.depart_m)), bounds[n + 1])
+            vmax[i : j1 + 1] = np.minimum(vmax[i : j1 + 1], creep.speed_m_s)
+            window[i] = (j0, j1)
         prev = i
-    return zone_from
+    return window
 
 
 def corner_speeds(path: np.ndarray, speed_m_s: float, floor: float = 0.1) -> np.ndarray:

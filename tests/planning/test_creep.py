@@ -39,7 +39,7 @@ def _before_stop(tr: Trajectory) -> np.ndarray:
 def test_the_creep_is_half_of_px4s_stopped_and_absent_for_our_vehicles_rules() -> None:
     c = _creep()
     assert PX4.modes["normal"].stopped_kph == 1.5
-    assert abs(c.speed_m_s * 3.6 - 0.75) < 1e-9
+    assert abs(c.speed_m_s * 3.6 - 0.5) < 1e-9
     assert c.slow_m_s > PX4.modes["normal"].stopped_kph / 3.6
     ours = load_rules(CONFIG / "rules.yaml")
     assert ours.modes["normal"].stopped_kph == 0.2
@@ -55,11 +55,18 @@ def test_a_hop_from_rest_next_to_a_sign_is_a_creep_under_stopped() -> None:
     assert _before_stop(hop).max() * 3.6 > 1.5  # the premise
     tr = _route(path, 0.81, 0.0, _creep())
     assert _before_stop(tr).max() <= _creep().speed_m_s + 1e-9
-    # the tracker's cap runs from the route's start to the end of the pause
+    # the departure creeps for the rule's 3 s too (PX4's estimate drifts in a pause: the
+    # truth may reach the ring only at its end)
+    c = _creep()
+    assert abs(c.depart_m - 3.0 * c.speed_m_s) < 1e-9
+    leave = (tr.t_s > tr.stops[0][1]) & (tr.t_s < tr.stops[0][1] + 3.0)
+    assert tr.speed_m_s[leave].max() <= c.speed_m_s + 1e-9
+    # the tracker's cap runs from the route's start to the end of the departure's creep
     assert len(tr.creep) == 1
-    a, b, c = tr.creep[0]
-    assert a == 0.0 and abs(b - tr.stops[0][1]) < 1e-9 and c == _creep().speed_m_s
-    assert tr.creep_m_s(tr.stops[0][1] + 0.2) is None
+    a, b, cap = tr.creep[0]
+    assert a == 0.0 and tr.stops[0][1] + 3.0 <= b < tr.stops[0][1] + 4.0 and cap == c.speed_m_s
+    assert tr.creep_m_s(b + 0.2) is None
+    assert tr.speed_m_s[tr.t_s > b + 3.0].max() > 0.8  # and then flies on at the route speed
 
 
 def test_a_slow_cruise_into_the_zone_becomes_a_creep() -> None:
@@ -89,12 +96,12 @@ def test_a_fast_approach_brakes_as_before_and_creeps_only_at_its_end() -> None:
     assert np.all(np.diff(v[slow:]) <= 1e-9)  # braking on through the slow band
     crept = slow + int(np.flatnonzero(v[slow:] <= _creep().speed_m_s + 1e-9)[0])
     assert tr.stops[0][0] - tr.t_s[crept] > 0.5  # then a creep, not a stop from the brake
-    # the braking from the route speed starts where it did; the creep adds under 2 s
-    assert tr.stops[0][0] - plain.stops[0][0] < 2.0
+    # the braking from the route speed starts where it did; the creep adds under 3 s
+    assert tr.stops[0][0] - plain.stops[0][0] < 3.0
     assert np.flatnonzero(v < 0.8)[0] == np.flatnonzero(_before_stop(plain) < 0.8)[0]
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=80, deadline=None)
 @given(
     start_n=st.floats(12.0, 17.9),
     start_e=st.floats(-1.5, 1.5),
@@ -118,5 +125,6 @@ def test_in_the_zone_the_planned_speed_never_rises_except_to_the_creep(
     first = int(far[-1]) + 1 if len(far) else 0
     v = tr.speed_m_s[first : before[-1] + 1] if len(before) else np.zeros(0)
     low = np.minimum.accumulate(v) if len(v) else v
-    for k in range(1, len(v)):
+    # from the second sample in the zone: the first is interpolated across the zone's edge
+    for k in range(2, len(v)):
         assert v[k] <= max(low[k - 1], c.speed_m_s) + 1e-6, (k, v[k], low[k - 1])
