@@ -197,8 +197,10 @@ def plan_route(
             free,
             goal_ne_m,
         )
-    view = HiddenSigns(view, served_signs, 1.5)
+    # every sign, served ones included: a route that starts by finishing a pause at a served
+    # sign (`initial_pause_s`) creeps off it too
     creep = creep_for(mode, view.stop_signs, settings.creep_zone_m)
+    view = HiddenSigns(view, served_signs, 1.5)
     pause = pause_s(mode)
     stop_pause = pause + settings.pause_margin_s if pause > 0 else 0.0
 

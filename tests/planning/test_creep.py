@@ -11,9 +11,11 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agent.planning.route import RouteSettings, creep_for
+from agent.planning.route import Route, RouteSettings, creep_for, plan_route
 from agent.planning.trajectory import Creep, Trajectory, parameterise, stops_at_signs
-from agent.rules import load_rules
+from agent.rules import ModeRules, load_rules
+from sitl.scenario import load_scenario
+from sitl.world import Scene, TruthView
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 PX4 = load_rules(CONFIG / "rules-px4-sih.yaml")
@@ -128,3 +130,28 @@ def test_in_the_zone_the_planned_speed_never_rises_except_to_the_creep(
     # from the second sample in the zone: the first is interpolated across the zone's edge
     for k in range(2, len(v)):
         assert v[k] <= max(low[k - 1], c.speed_m_s) + 1e-6, (k, v[k], low[k - 1])
+
+
+def test_a_replan_in_a_pause_at_a_served_sign_still_creeps_off_it() -> None:
+    """`plan_route` with PX4's rules: a route that starts by finishing a pause at a served
+    sign (hidden from its stops) creeps off it for the rule's 3 s; our vehicle's rules
+    plan the same route without a creep."""
+    view = TruthView(Scene(load_scenario(str(CONFIG / "scenarios" / "stop.yaml"))))
+    sn, se = view.stop_signs[0]
+    cost = np.ones((200, 120))  # 0.25 m cells: north -5..45, east -15..15, all free
+    settings = RouteSettings(speed_m_s=0.81, down_m=-5.0, initial_pause_s=2.0)
+    start, goal = (sn, se - 0.4), (sn + 15.0, se - 0.4)
+    served = [(sn, se)]
+
+    def route(mode: ModeRules) -> Route:
+        return plan_route(cost, 0.25, (-5.0, -15.0), view, mode, start, goal, settings, served)
+
+    r = route(PX4.modes["normal"])
+    tr = r.trajectory
+    assert r.stops[0] == (0, 2.0) and len(tr.stops) == 1  # the pause's rest, no second stop
+    end = tr.stops[0][1]
+    leave = (tr.t_s > end) & (tr.t_s < end + 3.0)
+    assert tr.speed_m_s[leave].max() <= _creep().speed_m_s + 1e-9
+    assert tr.creep and tr.creep[0][1] >= end + 3.0
+    ours = route(load_rules(CONFIG / "rules.yaml").modes["normal"]).trajectory
+    assert ours.creep == () and ours.speed_m_s[(ours.t_s > end + 1.0)].max() > 0.5
