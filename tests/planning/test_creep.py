@@ -8,7 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from agent.planning.route import Route, RouteSettings, creep_for, plan_route
@@ -103,6 +103,8 @@ def test_a_fast_approach_brakes_as_before_and_creeps_only_at_its_end() -> None:
     assert np.flatnonzero(v < 0.8)[0] == np.flatnonzero(_before_stop(plain) < 0.8)[0]
 
 
+@example(start_n=14.625, start_e=0.0, via_e=0.0, speed=1.0, v0=0.15625)  # a CI run's
+@example(start_n=15.0, start_e=1.0, via_e=0.0, speed=1.125, v0=1.0)  # the zone's edge
 @settings(max_examples=80, deadline=None)
 @given(
     start_n=st.floats(12.0, 17.9),
@@ -126,9 +128,9 @@ def test_in_the_zone_the_planned_speed_never_rises_except_to_the_creep(
     far = before[d[before] > c.zone_m]
     first = int(far[-1]) + 1 if len(far) else 0
     v = tr.speed_m_s[first : before[-1] + 1] if len(before) else np.zeros(0)
+    v = v[1:]  # the first sample in the zone is interpolated across its edge: from the second
     low = np.minimum.accumulate(v) if len(v) else v
-    # from the second sample in the zone: the first is interpolated across the zone's edge
-    for k in range(2, len(v)):
+    for k in range(1, len(v)):
         assert v[k] <= max(low[k - 1], c.speed_m_s) + 1e-6, (k, v[k], low[k - 1])
 
 
