@@ -52,9 +52,10 @@ def track(
     ref_pos, ref_vel = traj.sample(t_rel_s)
     if gains.lead_s > 0:
         ref_vel = traj.sample(t_rel_s + gains.lead_s)[1]
+    speed_ref = math.hypot(ref_vel[0], ref_vel[1])
     err = ref_pos - np.array(est.pos_ned_m[:2])
     corr = gains.kp_pos_per_s * err
-    at_rest = float(np.hypot(ref_vel[0], ref_vel[1])) < 1e-3
+    at_rest = speed_ref < 1e-3
     if at_rest and float(np.hypot(err[0], err[1])) < gains.stop_deadband_m:
         corr = np.zeros(2)
     norm = float(np.linalg.norm(corr))
@@ -62,13 +63,11 @@ def track(
         corr *= gains.max_correction_m_s / norm
     vn, ve = (ref_vel + corr).tolist()
     creep = traj.creep_m_s(t_rel_s)  # at a stop sign feedback may not speed the vehicle up
-    speed = math.hypot(vn, ve)
     if creep is not None:
-        cap = max(creep, math.hypot(ref_vel[0], ref_vel[1]))
+        cap, speed = max(creep, speed_ref), math.hypot(vn, ve)
         if speed > cap:
             vn, ve = vn * cap / speed, ve * cap / speed
     vd = gains.kp_alt_per_s * (traj.down_m - est.pos_ned_m[2])
-    speed_ref = math.hypot(ref_vel[0], ref_vel[1])
     yaw = math.degrees(math.atan2(ref_vel[1], ref_vel[0])) if speed_ref > 0.1 else last_yaw_deg
     return VelocitySetpoint(vn, ve, vd, yaw)
 

@@ -62,8 +62,8 @@ class Creep:
     - a replan 1.1 m from the sign with the vehicle passing at 3 km/h made a 0.7 m hop to
       the new stop point; PX4 lags, so it crossed the 1 m ring at 1.26 km/h while still
       speeding up, and reached 1.56 km/h (a CI flight);
-    - a vehicle that overshot its stop was pulled back by the tracker's feedback at up to
-      2.1 km/h after its pause had started;
+    - a vehicle that overshot its stop was pulled back by the tracker's feedback (up to
+      0.6 m/s), its truth at 2.1 km/h after its pause had started;
     - in low battery (3 km/h) the route speed is 1.76 km/h and PX4's truth 1.3 km/h: the
       vehicle cruised into the ring "stopped" and flew on at up to 1.86 km/h;
     - PX4's estimate drifts in a pause: the truth reached the ring 1 s before the pause's
