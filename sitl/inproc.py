@@ -51,6 +51,10 @@ RESULTS = {
     if k.startswith("MAV_RESULT_") and isinstance(v, int)
 }
 VELOCITY_ONLY = 0b0000_1101_1100_0111  # ignore position, acceleration, yaw rate
+# streams SimPX4 sends that `_dispatch` ignores (MAVSDK's telemetry reads them): not parsed
+UNREAD_IDS = frozenset(
+    {mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_GPS_RAW_INT}
+)
 
 
 class InProcessVehicle(TelemetryHub):
@@ -85,6 +89,11 @@ class InProcessVehicle(TelemetryHub):
         self._mav.seq = (self._mav.seq + 1) % 256
 
     def _from_sim(self, data: bytes) -> None:
+        """One packed message from the sim (its `_out` packs one at a time)."""
+        if data[0] == mavlink.PROTOCOL_MARKER_V2 and (
+            int.from_bytes(data[7:10], "little") in UNREAD_IDS
+        ):
+            return
         for msg in self._mav.parse_buffer(data) or []:
             self._dispatch(msg)
 

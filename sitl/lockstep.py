@@ -2,9 +2,12 @@
 task is idle, so code that sleeps and waits on `loop.time()` (the agent's one clock) runs
 unchanged, only as fast as the CPU allows.
 
-Real file descriptors (the loop's self-pipe for `call_soon_threadsafe`) are still polled, but
-nothing waits on the wall clock. With `charge_compute`, the wall time each step of callbacks
-took is added to simulated time, so a slow segmenter or planner still shows its latency.
+Real file descriptors (the loop's self-pipe for `call_soon_threadsafe` and signals) are still
+polled, every `POLL_EVERY`-th turn and whenever nothing is scheduled, but nothing waits on the
+wall clock. (A thread's `call_soon_threadsafe` callback is ready at once, without the poll;
+the pipe only wakes a blocked loop, and this one never blocks.) With `charge_compute`, the
+wall time each step of callbacks took is added to simulated time, so a slow segmenter or
+planner still shows its latency.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from collections.abc import Coroutine
 from typing import Any, TypeVar
 
 T = TypeVar("T")
+POLL_EVERY = 32  # turns of the loop between two polls of its real fds (a syscall each)
 
 
 class _JumpSelector(selectors.DefaultSelector):
@@ -24,9 +28,13 @@ class _JumpSelector(selectors.DefaultSelector):
     def __init__(self) -> None:
         super().__init__()
         self.loop: LockstepLoop | None = None
+        self._turns = 0
 
     def select(self, timeout: float | None = None) -> list[tuple[selectors.SelectorKey, int]]:
-        events = super().select(0)
+        self._turns += 1
+        events: list[tuple[selectors.SelectorKey, int]] = []
+        if timeout is None or self._turns % POLL_EVERY == 0:
+            events = super().select(0)
         loop = self.loop
         if loop is not None:
             loop._after_callbacks()

@@ -128,7 +128,8 @@ class SimPX4:
         self.landed_since: float | None = None
         self.battery_action_done = 0  # highest charge state acted upon
         self.events: list[tuple[float, str]] = []  # (t_s, text) for tests and logs
-        self._due: dict[str, float] = {}
+        self._due: dict[str, float] = {}  # each stream's next time
+        self._next_due = 0.0  # the earliest of them
 
     # -- time ------------------------------------------------------------------------------
     @property
@@ -136,6 +137,8 @@ class SimPX4:
         return self.clock() - self.t0
 
     def _fault(self, kind: str) -> Fault | None:
+        if not self.p.faults:  # the common case, asked several times a tick
+            return None
         t = self.t_s
         return next((f for f in self.p.faults if f.kind == kind and f.active(t)), None)
 
@@ -440,6 +443,13 @@ class SimPX4:
         return True
 
     def _telemetry(self) -> None:
+        if self.t_s + 1e-9 < self._next_due:  # no stream is due (most of the 100 Hz ticks)
+            return
+        self._streams()
+        self._next_due = min(self._due.values())
+
+    def _streams(self) -> None:
+        """Send each stream that is due; `_every` moves its next time on."""
         if self._every("heartbeat", 1.0):
             self._heartbeat()
         dropout = self._fault("telemetry_dropout") is not None

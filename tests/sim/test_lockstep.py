@@ -4,13 +4,15 @@ perception on one simulated clock, deterministic for a seed."""
 from __future__ import annotations
 
 import asyncio
+import os
+import signal
 
 import numpy as np
 import pytest
 
 from agent.config import load_config
 from agent.rules import load_rules
-from sitl.lockstep import run_lockstep
+from sitl.lockstep import POLL_EVERY, run_lockstep
 from sitl.lockstep_flight import fly_scenario
 from sitl.scenario import load_scenario
 
@@ -35,6 +37,31 @@ def test_idle_with_nothing_scheduled_is_a_deadlock_error():
 
     with pytest.raises(RuntimeError, match="idle"):
         run_lockstep(main())
+
+
+def test_a_signal_is_handled_while_timers_run():
+    """The loop polls its self-pipe (where signals land) only every few turns: a signal sent
+    while a 100 Hz timer runs is still handled within a few of its turns."""
+
+    async def main():
+        loop = asyncio.get_running_loop()
+        got: list[float] = []
+        loop.add_signal_handler(signal.SIGUSR1, lambda: got.append(loop.time()))
+        try:
+            for _ in range(20):
+                await asyncio.sleep(0.01)
+            sent = loop.time()
+            os.kill(os.getpid(), signal.SIGUSR1)
+            for _ in range(200):
+                await asyncio.sleep(0.01)
+                if got:
+                    break
+        finally:
+            loop.remove_signal_handler(signal.SIGUSR1)
+        return sent, got
+
+    (sent, got), _, _, _ = run_lockstep(main())
+    assert got and got[0] - sent <= POLL_EVERY * 0.01 + 1e-6
 
 
 @pytest.fixture(scope="module")
