@@ -51,6 +51,7 @@ RESULTS = {
     if k.startswith("MAV_RESULT_") and isinstance(v, int)
 }
 VELOCITY_ONLY = 0b0000_1101_1100_0111  # ignore position, acceleration, yaw rate
+RESEND_S = 0.05  # MAVSDK resends the last setpoint at 20 Hz
 # streams SimPX4 sends that `_dispatch` ignores (MAVSDK's telemetry reads them): not parsed
 UNREAD_IDS = frozenset(
     {mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_GPS_RAW_INT}
@@ -66,6 +67,7 @@ class InProcessVehicle(TelemetryHub):
         self.ack_timeout_s = ack_timeout_s
         self.retries = retries
         self.sim: SimPX4 | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None  # the one `connect` ran on
         self._mav = mavlink.MAVLink(None, srcSystem=245, srcComponent=191)
         self._mav.robust_parsing = True
         self._inbox: deque[bytes] = deque()
@@ -77,11 +79,12 @@ class InProcessVehicle(TelemetryHub):
         self._tasks: list[asyncio.Task[None]] = []
         self._wd_timeout: float | None = None
         self._wd_last = 0.0
+        self._wd_started = asyncio.Event()  # set when a watchdog is started
         self.watchdog_tripped: str | None = None
 
     # -- plumbing --------------------------------------------------------------------------
     def _now(self) -> float:
-        return asyncio.get_running_loop().time()
+        return self._loop.time() if self._loop is not None else asyncio.get_running_loop().time()
 
     def _send(self, msg: Any) -> None:
         assert self.sim is not None
@@ -152,43 +155,52 @@ class InProcessVehicle(TelemetryHub):
         self._status.publish(StatusSample(self._now(), self._mode, self._armed, self._landed))
 
     async def _tick(self) -> None:
+        """The sim's physics at its rate; every `RESEND_S` the last setpoint is resent from
+        here (as MAVSDK does, at 20 Hz, for as long as it exists), not from a task of its
+        own: one timer fewer for the loop to turn."""
         assert self.sim is not None
         period = 1.0 / self.params.physics_hz
+        resend_every = max(1, round(RESEND_S / period))
+        n = 0
         while True:
             inbox = self._inbox
             while inbox:
                 self._from_sim(inbox.popleft())
             self.sim.tick()
+            n += 1
+            if n % resend_every == 0 and self._setpoint is not None:
+                self._send_setpoint(self._setpoint)
             await asyncio.sleep(period)
 
-    async def _resend(self) -> None:
-        """MAVSDK resends the last setpoint at 20 Hz for as long as it exists."""
-        while True:
-            await asyncio.sleep(0.05)
-            if self._setpoint is not None:
-                self._send_setpoint(self._setpoint)
-
     async def _watchdog(self) -> None:
+        """Hold when the control loop has not fed the watchdog for its timeout: sleep to the
+        last feed's deadline (not a 50 Hz poll) and trip within 1 ms of it."""
         while True:
-            await asyncio.sleep(0.02)
-            if self._wd_timeout is not None and self._now() - self._wd_last > self._wd_timeout:
-                self.watchdog_tripped = (
-                    f"no setpoint from the control loop for {self._now() - self._wd_last:.2f} s"
-                )
-                self._wd_timeout = None
-                self._setpoint = VelocitySetpoint.zero()
-                self._send_setpoint(self._setpoint)
-                with contextlib.suppress(VehicleError):
-                    await self._set_mode(Px4Mode.HOLD)
-                self._setpoint = None
+            timeout = self._wd_timeout
+            if timeout is None:
+                self._wd_started.clear()
+                await self._wd_started.wait()
+                continue
+            left = self._wd_last + timeout - self._now()
+            if left >= 0:
+                await asyncio.sleep(left + 1e-3)
+                continue
+            self.watchdog_tripped = (
+                f"no setpoint from the control loop for {self._now() - self._wd_last:.2f} s"
+            )
+            self._wd_timeout = None
+            self._setpoint = VelocitySetpoint.zero()
+            self._send_setpoint(self._setpoint)
+            with contextlib.suppress(VehicleError):
+                await self._set_mode(Px4Mode.HOLD)
+            self._setpoint = None
 
     # -- Vehicle protocol ------------------------------------------------------------------
     async def connect(self) -> None:
-        loop = asyncio.get_running_loop()
+        loop = self._loop = asyncio.get_running_loop()
         self.sim = SimPX4(self.params, loop.time, self._inbox.append)
         self._tasks = [
             asyncio.create_task(self._tick(), name="inproc-sim"),
-            asyncio.create_task(self._resend(), name="inproc-resend"),
             asyncio.create_task(self._watchdog(), name="inproc-watchdog"),
         ]
         for _ in range(300):
@@ -300,6 +312,7 @@ class InProcessVehicle(TelemetryHub):
 
     def start_watchdog(self, timeout_s: float) -> None:
         self._wd_timeout, self._wd_last, self.watchdog_tripped = timeout_s, self._now(), None
+        self._wd_started.set()
 
     def feed_watchdog(self) -> None:
         self._wd_last = self._now()

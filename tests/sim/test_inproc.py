@@ -1,5 +1,6 @@
-"""The in-process simulated vehicle on a lockstep clock: SimPX4's streams at their rates, and
-the streams the client does not parse change nothing it publishes."""
+"""The in-process simulated vehicle on a lockstep clock: SimPX4's streams at their rates, the
+streams the client does not parse change nothing it publishes, the last setpoint is resent
+at 20 Hz, and the watchdog holds at its deadline."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ from typing import Any
 import pytest
 
 import sitl.inproc as inproc
+from agent.link import VelocitySetpoint
 from sitl.inproc import InProcessVehicle
 from sitl.lockstep import run_lockstep
 from sitl.px4 import SimParams
@@ -61,3 +63,65 @@ def test_unparsed_streams_change_nothing_the_client_publishes(monkeypatch: pytes
     monkeypatch.setattr(inproc, "UNREAD_IDS", frozenset())
     parsed, _, _, _ = run_lockstep(_listen(InProcessVehicle(SimParams(seed=2)), 4.0))
     assert skipped == parsed and len(parsed["state"]) > 100
+
+
+async def _offboard(veh: InProcessVehicle, north_m_s: float) -> None:
+    await veh.connect()
+    await veh.wait_healthy(5.0)
+    await veh.arm()
+    await veh.takeoff(2.5)
+    await asyncio.sleep(6.0)
+    await veh.start_offboard(VelocitySetpoint(north_m_s, 0.0, 0.0, 0.0))
+
+
+def test_the_last_setpoint_is_resent_at_20_hz():
+    """One setpoint, then silence from the agent: the client resends it at 20 Hz, so PX4's
+    offboard-loss timeout (1 s) never fires and the vehicle flies on at it."""
+
+    async def main() -> tuple[list[float], str, float]:
+        veh = InProcessVehicle(SimParams(seed=3))
+        await _offboard(veh, 1.0)
+        assert veh.sim is not None
+        sim, seen = veh.sim, []
+        for _ in range(60):
+            await asyncio.sleep(0.05)
+            seen.append(sim.last_setpoint_t)
+        mode, speed = sim.mode.name, float(sim.state.vel_ned_m_s[0])
+        await veh.close()
+        return seen, mode, speed
+
+    (seen, mode, speed), _, _, _ = run_lockstep(main())
+    gaps = [b - a for a, b in zip(seen, seen[1:], strict=False)]
+    assert max(gaps) == pytest.approx(0.05, abs=0.011)
+    assert mode == "OFFBOARD" and speed == pytest.approx(1.0, abs=0.15)
+
+
+def test_the_watchdog_holds_within_a_millisecond_of_its_timeout():
+    """Not fed for its timeout: zero velocity and HOLD, tripped within 1 ms of the deadline
+    (it sleeps to the deadline); fed, it never trips."""
+
+    async def main(feed: bool) -> tuple[float | None, str, float | None]:
+        veh = InProcessVehicle(SimParams(seed=4))
+        await _offboard(veh, 1.0)
+        loop = asyncio.get_running_loop()
+        veh.start_watchdog(0.3)
+        started, tripped_at = loop.time(), None
+        while loop.time() - started < 0.5:
+            await asyncio.sleep(0.0005)
+            if feed:
+                veh.feed_watchdog()
+            if veh.watchdog_tripped is not None and tripped_at is None:
+                tripped_at = loop.time() - started
+        if feed:
+            veh.stop_watchdog()
+        await asyncio.sleep(1.5)
+        assert veh.sim is not None
+        mode, speed = veh.sim.mode.name, float(veh.sim.state.vel_ned_m_s[0])
+        await veh.close()
+        return tripped_at, mode, speed if not feed else None
+
+    (tripped, mode, speed), _, _, _ = run_lockstep(main(False))
+    assert tripped is not None and 0.3 < tripped <= 0.3 + 1e-3 + 5e-4
+    assert mode == "HOLD" and abs(speed) < 0.1
+    (tripped, mode, _), _, _, _ = run_lockstep(main(True))
+    assert tripped is None and mode == "OFFBOARD"
