@@ -215,6 +215,28 @@ def fit_map(cfg: AgentConfig, sc: Scenario, margin_m: float = 10.0) -> AgentConf
     return cfg.model_copy(update={"map": m})
 
 
+_COLOUR_SEGMENTERS: dict[tuple[Path | None, int | None], Segmenter] = {}
+
+
+def colour_segmenter(cfg: AgentConfig) -> Segmenter:
+    """The configured segmenter; the colour one made once per process and palette file (by
+    its modification time: `calibrate` rewrites it with its histogram), so a campaign worker
+    reads the palette and builds its lookup table once, not for every flight (it keeps no
+    state between frames). Others: made anew."""
+    if cfg.segmenter.backend != "color":
+        return make_segmenter(cfg)
+    palette = cfg.segmenter.palette
+    try:
+        stamp = Path(palette).stat().st_mtime_ns if palette is not None else None
+    except OSError:  # make_segmenter names the missing file
+        return make_segmenter(cfg)
+    key = (palette, stamp)
+    if key not in _COLOUR_SEGMENTERS:
+        _COLOUR_SEGMENTERS.clear()
+        _COLOUR_SEGMENTERS[key] = make_segmenter(cfg)
+    return _COLOUR_SEGMENTERS[key]
+
+
 async def fly_agent(
     sc: Scenario,
     cfg: AgentConfig,
@@ -250,7 +272,7 @@ async def fly_agent(
     crashes = [
         (f.start_s, f.start_s + f.duration_s) for f in sc.faults if f.kind == "perception_crash"
     ]
-    scored = ScoredSegmenter(segmenter or make_segmenter(cfg), camera)
+    scored = ScoredSegmenter(segmenter or colour_segmenter(cfg), camera)
     seg: Segmenter = scored
     if crashes:
         seg = CrashingSegmenter(seg, crashes)
