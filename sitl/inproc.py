@@ -97,8 +97,11 @@ class InProcessVehicle(TelemetryHub):
             int.from_bytes(data[7:10], "little") in UNREAD_IDS
         ):
             return
-        for msg in self._mav.parse_buffer(data) or []:
-            self._dispatch(msg)
+        try:  # one whole message: decoded (header, checksum, fields) without the stream parser
+            msg = self._mav.decode(bytearray(data))
+        except mavlink.MAVError:
+            return
+        self._dispatch(msg)
 
     def _dispatch(self, msg: Any) -> None:
         t = self._now()

@@ -100,7 +100,7 @@ def test_the_watchdog_holds_within_a_millisecond_of_its_timeout():
     """Not fed for its timeout: zero velocity and HOLD, tripped within 1 ms of the deadline
     (it sleeps to the deadline); fed, it never trips."""
 
-    async def main(feed: bool) -> tuple[float | None, str, float | None]:
+    async def main(feed: bool) -> tuple[float | None, str, float]:
         veh = InProcessVehicle(SimParams(seed=4))
         await _offboard(veh, 1.0)
         loop = asyncio.get_running_loop()
@@ -118,10 +118,30 @@ def test_the_watchdog_holds_within_a_millisecond_of_its_timeout():
         assert veh.sim is not None
         mode, speed = veh.sim.mode.name, float(veh.sim.state.vel_ned_m_s[0])
         await veh.close()
-        return tripped_at, mode, speed if not feed else None
+        return tripped_at, mode, speed
 
     (tripped, mode, speed), _, _, _ = run_lockstep(main(False))
     assert tripped is not None and 0.3 < tripped <= 0.3 + 1e-3 + 5e-4
     assert mode == "HOLD" and abs(speed) < 0.1
     (tripped, mode, _), _, _, _ = run_lockstep(main(True))
     assert tripped is None and mode == "OFFBOARD"
+
+
+def test_a_corrupted_message_is_dropped_and_a_whole_one_published():
+    from pymavlink.dialects.v20 import common as mavlink
+
+    veh = InProcessVehicle(SimParams(seed=5))
+    got: list[Any] = []
+    setattr(veh._state, "publish", got.append)  # noqa: B010 (what the client publishes)
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    whole = mav.local_position_ned_encode(1000, 1.0, 2.0, -3.0, 0.1, 0.2, 0.0).pack(mav)
+    bad = bytearray(whole)
+    bad[-1] ^= 0xFF  # the checksum's high byte
+
+    async def main() -> None:
+        veh._from_sim(bytes(bad))
+        assert got == []
+        veh._from_sim(whole)
+
+    run_lockstep(main())
+    assert len(got) == 1 and (got[0].north_m, got[0].down_m) == pytest.approx((1.0, -3.0))
