@@ -88,7 +88,7 @@ class InProcessVehicle(TelemetryHub):
 
     def _send(self, msg: Any) -> None:
         assert self.sim is not None
-        self.sim.receive(msg.pack(self._mav))
+        self.sim.receive_message(msg.pack(self._mav))
         self._mav.seq = (self._mav.seq + 1) % 256
 
     def _from_sim(self, data: bytes) -> None:

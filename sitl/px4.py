@@ -265,6 +265,7 @@ class SimPX4:
 
     # -- incoming --------------------------------------------------------------------------
     def receive(self, data: bytes) -> None:
+        """Bytes from the link (a UDP datagram: any number of messages, or part of one)."""
         if self._fault("link_loss"):
             return
         try:
@@ -272,12 +273,26 @@ class SimPX4:
         except mavlink.MAVError:
             return
         for msg in msgs:
-            handler = getattr(self, f"_on_{msg.get_type().lower()}", None)
-            if handler is not None:
-                try:
-                    handler(msg)
-                except (ValueError, TypeError, OverflowError) as e:  # a malformed message
-                    self.events.append((self.t_s, f"rejected {msg.get_type()}: {e}"))
+            self._handle(msg)
+
+    def receive_message(self, data: bytes) -> None:
+        """One whole packed message (the in-process link sends one at a time): decoded
+        without the stream parser's two passes."""
+        if self._fault("link_loss"):
+            return
+        try:
+            msg = self.mav.decode(bytearray(data))
+        except mavlink.MAVError:
+            return
+        self._handle(msg)
+
+    def _handle(self, msg: mavlink.MAVLink_message) -> None:
+        handler = getattr(self, f"_on_{msg.get_type().lower()}", None)
+        if handler is not None:
+            try:
+                handler(msg)
+            except (ValueError, TypeError, OverflowError) as e:  # a malformed message
+                self.events.append((self.t_s, f"rejected {msg.get_type()}: {e}"))
 
     def _for_me(self, msg: mavlink.MAVLink_message) -> bool:
         return getattr(msg, "target_system", 0) in (0, self.p.system_id)

@@ -13,7 +13,7 @@ import sitl.inproc as inproc
 from agent.link import VelocitySetpoint
 from sitl.inproc import InProcessVehicle
 from sitl.lockstep import run_lockstep
-from sitl.px4 import SimParams
+from sitl.px4 import Fault, SimParams
 
 
 async def _listen(veh: InProcessVehicle, seconds: float) -> dict[str, list[Any]]:
@@ -145,3 +145,22 @@ def test_a_corrupted_message_is_dropped_and_a_whole_one_published():
 
     run_lockstep(main())
     assert len(got) == 1 and (got[0].north_m, got[0].down_m) == pytest.approx((1.0, -3.0))
+
+
+def test_a_lost_link_drops_the_setpoints_and_px4_holds():
+    """During a link loss (8-11 s) no setpoint reaches the sim: its offboard signal is lost
+    after 1 s and it holds, as PX4 does."""
+
+    async def main() -> tuple[float, float, str]:
+        veh = InProcessVehicle(SimParams(seed=6, faults=[Fault("link_loss", 8.0, 3.0)]))
+        await _offboard(veh, 1.0)
+        assert veh.sim is not None
+        sim = veh.sim
+        while sim.t_s < 10.5:
+            await asyncio.sleep(0.05)
+        last, now, mode = sim.last_setpoint_t, sim.t_s, sim.mode.name
+        await veh.close()
+        return last, now, mode
+
+    (last, now, mode), _, _, _ = run_lockstep(main())
+    assert last < 8.0 + 1e-6 and now >= 10.5 and mode == "HOLD"
