@@ -177,16 +177,18 @@ class InProcessVehicle(TelemetryHub):
 
     async def _watchdog(self) -> None:
         """Hold when the control loop has not fed the watchdog for its timeout: sleep to the
-        last feed's deadline (not a 50 Hz poll) and trip within 1 ms of it."""
+        last feed's deadline (not a 50 Hz poll), or until it is started again (perhaps with
+        a shorter timeout), and trip within 1 ms of the deadline."""
         while True:
             timeout = self._wd_timeout
+            self._wd_started.clear()
             if timeout is None:
-                self._wd_started.clear()
                 await self._wd_started.wait()
                 continue
             left = self._wd_last + timeout - self._now()
             if left >= 0:
-                await asyncio.sleep(left + 1e-3)
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(self._wd_started.wait(), left + 1e-3)
                 continue
             self.watchdog_tripped = (
                 f"no setpoint from the control loop for {self._now() - self._wd_last:.2f} s"

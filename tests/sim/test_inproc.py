@@ -164,3 +164,27 @@ def test_a_lost_link_drops_the_setpoints_and_px4_holds():
 
     (last, now, mode), _, _, _ = run_lockstep(main())
     assert last < 8.0 + 1e-6 and now >= 10.5 and mode == "HOLD"
+
+
+def test_a_restarted_watchdog_with_a_shorter_timeout_trips_at_its_own_deadline():
+    """The watchdog sleeps to a deadline: restarted with a shorter timeout while it sleeps
+    to a longer one, it wakes for the new one."""
+
+    async def main() -> float | None:
+        veh = InProcessVehicle(SimParams(seed=7))
+        await _offboard(veh, 0.5)
+        loop = asyncio.get_running_loop()
+        veh.start_watchdog(5.0)
+        await asyncio.sleep(0.1)  # the watchdog now sleeps to 5 s from the start
+        veh.stop_watchdog()
+        veh.start_watchdog(0.3)
+        started, tripped_at = loop.time(), None
+        while loop.time() - started < 1.0 and tripped_at is None:
+            await asyncio.sleep(0.0005)
+            if veh.watchdog_tripped is not None:
+                tripped_at = loop.time() - started
+        await veh.close()
+        return tripped_at
+
+    tripped, _, _, _ = run_lockstep(main())
+    assert tripped is not None and 0.3 < tripped <= 0.3 + 1e-3 + 5e-4
