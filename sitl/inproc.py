@@ -69,7 +69,6 @@ class InProcessVehicle(TelemetryHub):
         self.sim: SimPX4 | None = None
         self._loop: asyncio.AbstractEventLoop | None = None  # the one `connect` ran on
         self._mav = mavlink.MAVLink(None, srcSystem=245, srcComponent=191)
-        self._mav.robust_parsing = True
         self._inbox: deque[bytes] = deque()
         self._acks: dict[int, asyncio.Future[int]] = {}
         self._params_echo: dict[str, asyncio.Event] = {}
