@@ -68,8 +68,7 @@ def load_yaml(path: str | Path, error: type[FileError] = FileError) -> tuple[Any
     except (OSError, UnicodeDecodeError) as e:
         raise error(p, None, "", f"cannot read: {e}") from None
     try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
-        data = yaml.safe_load(text)
+        node, data = _parse(text)
     except yaml.MarkedYAMLError as e:
         mark = e.problem_mark or e.context_mark
         line = mark.line + 1 if mark else None
@@ -84,6 +83,22 @@ def load_yaml(path: str | Path, error: type[FileError] = FileError) -> tuple[Any
         lines[()] = node.start_mark.line + 1
         _walk(node, (), lines, p, error)
     return data, Marks(lines)
+
+
+# libyaml's parser where PyYAML was built with it (16x the pure-Python one's speed); the same
+# resolver and safe constructor either way, so the same data
+_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+def _parse(text: str) -> tuple[yaml.Node | None, Any]:
+    """The document's node tree (for the lines) and its data, made from that tree: one
+    parse, not one for each."""
+    loader = _LOADER(text)
+    try:
+        node = loader.get_single_node()
+        return node, (loader.construct_document(node) if node is not None else None)
+    finally:
+        loader.dispose()
 
 
 def _walk(
