@@ -265,7 +265,10 @@ def evaluate(
         list[Path] | None, typer.Option(help="agent config per configuration (repeat)")
     ] = None,
     out: Annotated[Path, typer.Option(help="campaign folder")] = Path("out/eval"),
-    workers: Annotated[int, typer.Option(help="local worker processes")] = 1,
+    workers: Annotated[
+        int | None,
+        typer.Option(help="local worker processes; default: one per CPU core", min=1),
+    ] = None,
     dask: Annotated[str | None, typer.Option(help="Dask scheduler, e.g. tcp://host:8786")] = None,
     faults: Annotated[
         str | None,

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -174,14 +175,25 @@ def _progress(done: int, total: int, t0: float, resumed: int = 0) -> None:
     sys.stderr.flush()
 
 
+def local_workers(requested: int | None, trials: int) -> int:
+    """Local worker processes for `trials` trials to run: as many as requested, by default
+    one per CPU core this process may run on; never more than the trials, at least one."""
+    if requested is None:
+        affinity = getattr(os, "sched_getaffinity", None)
+        requested = len(affinity(0)) if affinity is not None else (os.cpu_count() or 1)
+    return max(1, min(requested, trials))
+
+
 def run_campaign(
     trials: Sequence[Trial],
-    workers: int = 1,
+    workers: int | None = None,
     dask_address: str | None = None,
     dask_client: Any = None,
     progress: Callable[[int, int, float, int], None] = _progress,
 ) -> list[dict[str, Any]]:
-    """Run the trials not yet done; return every trial's summary (done before or now)."""
+    """Run the trials not yet done; return every trial's summary (done before or now).
+    `workers`: local processes (`local_workers`: by default one per core); a Dask scheduler
+    or client, when given, runs them instead."""
     results: list[dict[str, Any]] = []
     todo = []
     for t in trials:
@@ -208,7 +220,7 @@ def run_campaign(
         finally:
             if dask_client is None:
                 client.close()
-    elif workers <= 1:
+    elif (workers := local_workers(workers, len(todo))) == 1:
         for t in todo:
             results.append(run_trial(t))
             progress(len(results), total, t0, resumed)

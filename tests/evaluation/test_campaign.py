@@ -2,12 +2,16 @@
 a Dask LocalCluster."""
 
 import json
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import pytest
 
+from agent.evaluation import campaign as campaign_mod
 from agent.evaluation.campaign import (
     aggregate_results,
+    local_workers,
     parse_seeds,
     plan_trials,
     run_campaign,
@@ -23,6 +27,28 @@ def test_parse_seeds() -> None:
     for bad in ("", "4-2", "x"):
         with pytest.raises(ValueError):
             parse_seeds(bad)
+
+
+def test_a_campaign_runs_on_every_core_by_default(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    monkeypatch.setattr(campaign_mod.os, "sched_getaffinity", lambda pid: {0, 1, 2})
+    assert local_workers(None, 10) == 3  # one per core this process may run on
+    assert local_workers(None, 2) == 2  # never more than the trials
+    assert local_workers(4, 1) == 1
+    assert local_workers(1, 5) == 1
+    pools: list[int] = []
+
+    class Pool(ThreadPoolExecutor):  # the process pool's size, trials run on threads here
+        def __init__(self, workers: int, mp_context: Any = None) -> None:
+            pools.append(workers)
+            super().__init__(workers)
+
+    monkeypatch.setattr(campaign_mod, "ProcessPoolExecutor", Pool)
+    monkeypatch.setattr(campaign_mod, "run_trial", lambda t: {"label": t.label, "seed": t.seed})
+    trials = plan_trials("paper", [0, 1, 2, 3], ["config/agent.yaml"], tmp_path)
+    done = run_campaign(trials, progress=lambda *a: None)
+    assert pools == [3] and sorted(r["seed"] for r in done) == [0, 1, 2, 3]
 
 
 @pytest.fixture(scope="module")
