@@ -12,9 +12,11 @@ compares with one measured at the same `machine_ms`."""
 
 from __future__ import annotations
 
+import gc
 import statistics
 import time
-from typing import Any
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -25,6 +27,8 @@ from agent.rules import load_rules
 from sitl.agent_sim import fly_lockstep
 from sitl.lockstep_flight import fly_scenario
 from sitl.scenario import load_scenario, scenario_path
+
+T = TypeVar("T")
 
 
 def machine_ms(repeats: int = 5) -> float:
@@ -41,6 +45,13 @@ def machine_ms(repeats: int = 5) -> float:
     return round(statistics.median(times), 2)
 
 
+def _after_collection(fly: Callable[..., T], *args: Any) -> T:
+    """One flight, after the earlier flights' garbage is collected (as a campaign worker
+    does before each trial): each flight is timed on its own."""
+    gc.collect()
+    return fly(*args)
+
+
 def run(
     scenario: str = "paper", config: str = "config/agent.yaml", runs: int = 3
 ) -> dict[str, Any]:
@@ -52,9 +63,9 @@ def run(
     t0 = time.perf_counter()
     warm_up()
     kernel_load_s = time.perf_counter() - t0
-    agent = [fly_lockstep(sc, cfg, rules) for _ in range(runs)]
+    agent = [_after_collection(fly_lockstep, sc, cfg, rules) for _ in range(runs)]
     after = machine_ms()
-    results = [fly_scenario(sc, cfg, rules) for _ in range(runs)]
+    results = [_after_collection(fly_scenario, sc, cfg, rules) for _ in range(runs)]
     charged = fly_scenario(sc, cfg, rules, charge_compute=True)
     return {
         "scenario": scenario,

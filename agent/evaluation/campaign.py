@@ -12,6 +12,7 @@ seed randomises the scenario the same way for every configuration: tree position
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 import os
@@ -103,6 +104,10 @@ def run_trial(trial: Trial) -> dict[str, Any]:
     from sitl.px4_sih import rules_file_for
     from sitl.scenario import load_scenario, scenario_path
 
+    # the trial before's agent, maps and images are held in reference cycles, which only
+    # CPython's full collection frees, and it runs rarely: a worker kept every trial's ~40 MB
+    # until then (1.1 GB after 40 trials). Collected here, a worker holds one trial's.
+    gc.collect()
     configure_logging("error")
     cfg = load_config(trial.config)
     sc = randomised(load_scenario(scenario_path(trial.scenario)), trial.seed)
@@ -175,6 +180,17 @@ def _progress(done: int, total: int, t0: float, resumed: int = 0) -> None:
     sys.stderr.flush()
 
 
+def _worker_start() -> None:
+    """A local worker's start: the flight's modules imported, then frozen out of the
+    collector's passes (`gc.freeze`), so the one each trial starts with (`run_trial`) scans
+    the objects made since: about 1 ms, not 90."""
+    import agent.evaluation.report  # noqa: F401  (what every trial imports)
+    import sitl.agent_sim  # noqa: F401
+
+    gc.collect()
+    gc.freeze()
+
+
 def local_workers(requested: int | None, trials: int) -> int:
     """Local worker processes for `trials` trials to run: as many as requested, by default
     one per CPU core this process may run on; never more than the trials, at least one."""
@@ -225,7 +241,9 @@ def run_campaign(
             results.append(run_trial(t))
             progress(len(results), total, t0, resumed)
     else:
-        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+        with ProcessPoolExecutor(
+            workers, mp_context=get_context("spawn"), initializer=_worker_start
+        ) as pool:
             futures = [pool.submit(run_trial, t) for t in todo]
             for f in as_completed(futures):
                 results.append(f.result())

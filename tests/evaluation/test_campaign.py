@@ -2,6 +2,7 @@
 a Dask LocalCluster."""
 
 import json
+import weakref
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -15,6 +16,7 @@ from agent.evaluation.campaign import (
     parse_seeds,
     plan_trials,
     run_campaign,
+    run_trial,
     write_comparison,
 )
 
@@ -40,7 +42,7 @@ def test_a_campaign_runs_on_every_core_by_default(
     pools: list[int] = []
 
     class Pool(ThreadPoolExecutor):  # the process pool's size, trials run on threads here
-        def __init__(self, workers: int, mp_context: Any = None) -> None:
+        def __init__(self, workers: int, **_: Any) -> None:
             pools.append(workers)
             super().__init__(workers)
 
@@ -49,6 +51,25 @@ def test_a_campaign_runs_on_every_core_by_default(
     trials = plan_trials("paper", [0, 1, 2, 3], ["config/agent.yaml"], tmp_path)
     done = run_campaign(trials, progress=lambda *a: None)
     assert pools == [3] and sorted(r["seed"] for r in done) == [0, 1, 2, 3]
+
+
+def test_a_trial_frees_the_one_before(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """A flight's agent (its maps and images) sits in reference cycles that CPython's full
+    collection reaches rarely; a worker running trial after trial must not keep them."""
+    import sitl.agent_sim
+
+    fly, agents = sitl.agent_sim.fly_lockstep, []
+
+    def flown(*args: Any, **kw: Any) -> Any:
+        run = fly(*args, **kw)
+        agents.append(weakref.ref(run.agent))
+        return run
+
+    monkeypatch.setattr(sitl.agent_sim, "fly_lockstep", flown)
+    trials = plan_trials("short", [0, 1], ["config/agent.yaml"], tmp_path, figures=False)
+    for t in trials:
+        run_trial(t)
+    assert agents[0]() is None  # collected when the second trial started
 
 
 @pytest.fixture(scope="module")
