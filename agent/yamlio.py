@@ -85,8 +85,8 @@ def load_yaml(path: str | Path, error: type[FileError] = FileError) -> tuple[Any
     return data, Marks(lines)
 
 
-# libyaml's parser where PyYAML was built with it (16x the pure-Python one's speed); the same
-# resolver and safe constructor either way, so the same data
+# libyaml's parser where PyYAML was built with it (about 8x the pure-Python one's speed on a
+# palette); the same resolver and safe constructor either way, so the same data
 _LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
