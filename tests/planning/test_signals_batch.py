@@ -38,7 +38,9 @@ def belief(seed: int) -> BeliefView:
     g = SemanticGrid(spec, LABELS)
     g.set_truth(label)
     g.probs *= rng.uniform(0.5, 1.0, spec.shape)[..., None].astype(np.float32)
-    g.weight[rng.random(spec.shape) < 0.3] = 0  # unseen cells
+    unseen = rng.random(spec.shape) < 0.3
+    unseen[20:23, 30:33] = False  # the sign seen whole (seed 176 hid enough of it to lose it)
+    g.weight[unseen] = 0  # unseen cells
     g.weight[:, 40:] = 0
     params = CostParams.from_mode(RULES.modes["normal"], LABELS, RULES.obstacle_labels, 2.0)
     return BeliefView(build_costmap(spec, g.probs, g.known, params), g)
