@@ -15,7 +15,7 @@ import numpy as np
 
 from .estimation import Estimate
 from .link import VelocitySetpoint
-from .planning.trajectory import Trajectory
+from .planning.trajectory import ERROR_STEP_M, Departure, Trajectory, missed_offsets
 
 KPH = 1 / 3.6
 
@@ -70,6 +70,51 @@ def track(
     vd = gains.kp_alt_per_s * (traj.down_m - est.pos_ned_m[2])
     yaw = math.degrees(math.atan2(ref_vel[1], ref_vel[0])) if speed_ref > 0.1 else last_yaw_deg
     return VelocitySetpoint(vn, ve, vd, yaw)
+
+
+class DepartureGuard:
+    """The departure from a pause next to a stop sign, guarded on where the vehicle is
+    rather than where its reference is (PX4's rules only: `Departure`). Rule 4.2 starts its
+    pause at the first sample the truth is within the ring under `stopped`; a truth that
+    missed the ring during the pause (the mapped sign or the estimate off) may first reach
+    it on the way out, and must then stay stopped for the pause. So, for each true sign
+    position the vehicle missed at its stop, the command stays under the creep for `hold_s`
+    from the first moment the vehicle is inside that position's ring (and for `hold_s`
+    from the pause's end). A real-PX4 flight paused 1.08 m from the true sign, crept past
+    it to 0.86 m after its planned creep had ended, sped up and broke R4.2; a replan in the
+    departure (a route without the served sign's stop) flew off at once. The guard outlives
+    the route it started on."""
+
+    def __init__(self, dep: Departure, stop_ne_m: tuple[float, float], now_s: float) -> None:
+        self.dep = dep
+        self.offsets = missed_offsets(
+            np.asarray(dep.sign_ne_m), np.asarray(stop_ne_m), dep.ring_m, dep.error_m
+        )
+        self.ring_m = dep.ring_m + ERROR_STEP_M  # the grid's spacing, on the safe side
+        self.until_s = now_s + dep.hold_s  # the truth may have reached the ring at the end
+        self.events = 0
+
+    def limit(self, now_s: float, est: Estimate, sp: VelocitySetpoint) -> VelocitySetpoint:
+        """`sp` with its horizontal speed under the creep while guarded."""
+        if len(self.offsets):
+            n, e = est.pos_ned_m[0], est.pos_ned_m[1]
+            inside = np.hypot(self.offsets[:, 0] - n, self.offsets[:, 1] - e) <= self.ring_m
+            if inside.any():  # first entries: each true position's pause starts now
+                self.until_s = now_s + self.dep.hold_s
+                self.offsets = self.offsets[~inside]
+        if now_s > self.until_s:
+            return sp
+        cap, speed = self.dep.speed_m_s, math.hypot(sp.north_m_s, sp.east_m_s)
+        if speed <= cap:
+            return sp
+        self.events += 1
+        k = cap / speed
+        return VelocitySetpoint(sp.north_m_s * k, sp.east_m_s * k, sp.down_m_s, sp.yaw_deg)
+
+    def done(self, now_s: float) -> bool:
+        """Over: the hold has passed and every true position's ring has been reached (one
+        left unreached keeps the guard: a later route back past the sign would reach it)."""
+        return now_s > self.until_s and not len(self.offsets)
 
 
 def hold_altitude(

@@ -27,6 +27,7 @@ import numpy as np
 
 from .clock import Clock
 from .control import (
+    DepartureGuard,
     DisturbanceObserver,
     Shield,
     StaleGuard,
@@ -133,6 +134,11 @@ class Pilot:
         self.settled = False  # the last trajectory ended within the arrival tolerance
         self._command: _Track | _HoverAt | None = None
         self._stop_at: tuple[float, float] | None = None
+        # the departures from stop-sign pauses being guarded, and the signs already guarded
+        # (once each: a route planned in the pause finishes it and is not guarded twice)
+        self.departures: list[DepartureGuard] = []
+        self._departed: list[tuple[float, float]] = []
+        self.departure_guard_events = 0  # setpoints the departure guards slowed
         self._stale = False
         self._took: PX4TookControl | None = None
         self._failure: BaseException | None = None
@@ -273,7 +279,7 @@ class Pilot:
             sp = hold_position(
                 cmd.north_m, cmd.east_m, self.hold_down_m, est, self.cfg.gains, self.yaw_deg
             )
-            await self._send(sp, est)
+            await self._send(self._guard_departures(self.clock.now(), est, sp), est)
             return
         now = self.clock.now()
         traj, t_rel = cmd.traj, now - cmd.t0
@@ -298,12 +304,28 @@ class Pilot:
             sp = hold_position(n, e, traj.down_m, est, self.cfg.gains, self.yaw_deg)
         else:
             sp = track(traj, t_rel, est, self.cfg.gains, self.yaw_deg)
-        await self._send(sp, est)
+        for dep in traj.departures:  # a pause next to a sign is over: guard the way out
+            if t_rel >= dep.t_s and all(math.dist(dep.sign_ne_m, d) > 1.5 for d in self._departed):
+                self._departed.append(dep.sign_ne_m)
+                stop_ne_m = (est.pos_ned_m[0], est.pos_ned_m[1])
+                self.departures.append(DepartureGuard(dep, stop_ne_m, now))
+        await self._send(self._guard_departures(now, est, sp), est)
         if t_rel >= traj.duration_s:
             off = float(np.linalg.norm(traj.end_ne_m - np.array(est.pos_ned_m[:2])))
             settled = off <= self.cfg.arrive_tolerance_m and est.speed_m_s < 0.3
             if settled or now > cmd.t0 + traj.duration_s + self.cfg.settle_timeout_s:
                 self._route_end(off)
+
+    def _guard_departures(
+        self, now: float, est: Estimate, sp: VelocitySetpoint
+    ) -> VelocitySetpoint:
+        """`sp` under every departure guard in force; the guards that are over are dropped."""
+        for g in self.departures:
+            before = g.events
+            sp = g.limit(now, est, sp)
+            self.departure_guard_events += g.events - before
+        self.departures = [g for g in self.departures if not g.done(now)]
+        return sp
 
     def _route_end(self, off_m: float) -> None:
         """The trajectory is flown (settled at its end, or its settle time is up): hover

@@ -207,6 +207,7 @@ class Agent:
             changes=dict(f.shield.events),
             clearance_guard=f.guard.events,
             stale_skips=self.pilot.stale_skips,
+            departure_guard=self.pilot.departure_guard_events,
         )
         self.sink.close(self.clock.now(), phase=self.phase)
 

@@ -20,7 +20,7 @@ import numpy as np
 from scipy import ndimage
 
 from ..rules import ModeRules
-from ..signals import MapView, held_labels, params_for, signals_along
+from ..signals import MapView, SignalParams, held_labels, params_for, signals_along
 from .grid_planner import GridPlanner
 from .problem import Planner, Problem, StartInLethal, crop
 from .screening import Screener, ScreeningFailed, ScreeningResult
@@ -146,7 +146,12 @@ def creep_for(mode: ModeRules, signs: Sequence[tuple[float, float]], zone_m: flo
     # the departure creeps for the rule's pause: a truth that reached the ring late in the
     # pause (the estimate drifted) still has its 3 s under `stopped`
     depart_m = speed * pause_s(mode)
-    return Creep(signs_ne_m, zone_m, speed, SLOW_OF_STOPPED * stopped_m_s, depart_m)
+    # the zone is the ring plus the offsets the truth may have (mapped sign, estimate), so
+    # the departure creeps wherever the truth could first reach the ring (`Creep`)
+    ring_m = SignalParams().at_stop_m
+    error_m = max(0.0, zone_m - ring_m)
+    slow = SLOW_OF_STOPPED * stopped_m_s
+    return Creep(signs_ne_m, zone_m, speed, slow, depart_m, ring_m, error_m)
 
 
 def commit_distance_m(settings: RouteSettings) -> float:

@@ -27,6 +27,9 @@ class Trajectory:
     # pause (`Creep`); the tracker's whole command, feedback included, stays under the
     # larger of the creep and the reference's speed there
     creep: tuple[tuple[float, float, float], ...] = ()
+    # each pause next to a sign (`Creep`): what the pilot guards once it is over, whatever
+    # route flies next (`control.DepartureGuard`)
+    departures: tuple[Departure, ...] = ()
 
     @property
     def duration_s(self) -> float:
@@ -55,6 +58,21 @@ class Trajectory:
 
 
 @dataclass(frozen=True)
+class Departure:
+    """A pause next to a stop sign, as the pilot guards the departure from it: from the
+    pause's end `t_s`, the command stays under `speed_m_s` while the truth could first be
+    reaching the sign's `ring_m` ring (true offsets up to `error_m` from the believed one)
+    and for `hold_s` after (rule 4.2's pause, and a margin)."""
+
+    t_s: float
+    sign_ne_m: tuple[float, float]
+    ring_m: float
+    error_m: float
+    hold_s: float
+    speed_m_s: float
+
+
+@dataclass(frozen=True)
 class Creep:
     """How a stop next to a stop sign is approached. Rule 4.2's pause starts at the first
     sample the vehicle is within 1 m of the sign under `stopped`: an approach that is slow
@@ -71,15 +89,23 @@ class Creep:
     So within `zone_m` of the sign, before its stop, the planned speed never rises again
     once it fell, and once under `slow_m_s` (too close to `stopped` for PX4's true speed to
     stay on one side of it) it is a creep, `speed_m_s` (a third of `stopped`); the first
-    `depart_m` after the stop is a creep too. From the zone's edge to the end of the
-    departure's creep the tracker's whole command stays under the larger of the reference's
-    speed and `speed_m_s`."""
+    `depart_m` after the stop is a creep too, and longer where the truth could first reach
+    the ring only after the stop: the vehicle's true offset from the mapped sign is its
+    believed offset give or take `error_m` (the mapped sign's error plus the estimate's), so
+    the departure creeps up to the last point where, for some offset the stop point leaves
+    outside the `ring_m` ring, the truth could enter it, and `depart_m` beyond (a real-PX4
+    flight stopped 1.08 m from the true sign, departed past it at 0.86 m, creeping into the
+    ring, then sped up: R4.2 broken). From the zone's edge to the end of the departure's
+    creep the tracker's whole command stays under the larger of the reference's speed and
+    `speed_m_s`."""
 
     signs_ne_m: tuple[tuple[float, float], ...]
     zone_m: float
     speed_m_s: float
     slow_m_s: float
     depart_m: float = 0.0
+    ring_m: float = 1.0  # rule 4.2's "at the stop" distance (`SignalParams.at_stop_m`)
+    error_m: float = 0.0  # how far the truth may be from the believed offset to the sign
 
 
 def parameterise(
@@ -157,6 +183,20 @@ def parameterise(
         (float(t_arc[a] + offset[a]), float(max(end[i], t_arc[b] + offset[b])), cap)
         for i, (a, b) in sorted(capped.items())
     )
+    departures: tuple[Departure, ...] = ()
+    if creep is not None and capped:
+        hold_s = creep.depart_m / creep.speed_m_s + HOLD_MARGIN_S
+        departures = tuple(
+            Departure(
+                float(end[i]),
+                _nearest_sign(creep, pos_s[i]),
+                creep.ring_m,
+                creep.error_m,
+                hold_s,
+                creep.speed_m_s,
+            )
+            for i in sorted(capped)
+        )
     # each stop sample appears twice in time: arrival and departure
     times, arcs, speeds = [], [], []
     for i in range(len(s)):
@@ -180,7 +220,7 @@ def parameterise(
     direction = path[seg_i + 1] - path[seg_i]
     direction /= np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-12)
     vel = direction * v_t[:, None]
-    return Trajectory(t_grid, pos, vel, down_m, tuple(windows), creeps)
+    return Trajectory(t_grid, pos, vel, down_m, tuple(windows), creeps, departures)
 
 
 def _approach_caps(
@@ -199,11 +239,10 @@ def _approach_caps(
     window: dict[int, tuple[int, int]] = {}
     if not creep.signs_ne_m:
         return window
-    signs = np.asarray(creep.signs_ne_m, float).reshape(-1, 2)
     bounds = [*stop_samples, len(s) - 1]
     prev = 0
     for n, i in enumerate(stop_samples):
-        sign = signs[int(np.argmin(np.linalg.norm(signs - pos_s[i], axis=1)))]
+        sign = np.array(_nearest_sign(creep, pos_s[i]))
         near = np.linalg.norm(pos_s[prev : i + 1] - sign, axis=1) <= creep.zone_m
         if near[-1]:
             far = np.flatnonzero(~near)
@@ -211,11 +250,65 @@ def _approach_caps(
             run = np.minimum.accumulate(v[j0 : i + 1])
             cap = np.where(run >= creep.slow_m_s, run, creep.speed_m_s)
             vmax[j0 : i + 1] = np.minimum(vmax[j0 : i + 1], cap)
-            j1 = min(int(np.searchsorted(s, s[i] + creep.depart_m)), bounds[n + 1])
+            last = _last_entry_m(s, pos_s, i, bounds[n + 1], sign, creep)
+            if last > s[i]:  # the pause and the margin the guard holds (`Departure.hold_s`)
+                last += creep.speed_m_s * HOLD_MARGIN_S
+            j1 = min(int(np.searchsorted(s, last + creep.depart_m)), bounds[n + 1])
             vmax[i : j1 + 1] = np.minimum(vmax[i : j1 + 1], creep.speed_m_s)
             window[i] = (j0, j1)
         prev = i
     return window
+
+
+ERROR_STEP_M = 0.1  # the grid of true offsets `missed_offsets` tries
+# the departure's guard lasts the rule's pause and this much more: the truth's speed is
+# sampled every 0.1 s and lags the command (`Departure.hold_s`)
+HOLD_MARGIN_S = 0.5
+
+
+def _nearest_sign(creep: Creep, ne_m: np.ndarray) -> tuple[float, float]:
+    signs = np.asarray(creep.signs_ne_m, float).reshape(-1, 2)
+    n, e = signs[int(np.argmin(np.linalg.norm(signs - ne_m, axis=1)))]
+    return float(n), float(e)
+
+
+def missed_offsets(
+    sign_ne_m: np.ndarray, stop_ne_m: np.ndarray, ring_m: float, error_m: float
+) -> np.ndarray:
+    """Where the true sign may be, relative to the believed position, given that the truth
+    was not inside its ring at the stop: the sign's positions on a grid within `error_m` of
+    `sign_ne_m` not well inside the ring from `stop_ne_m` (by half the grid's spacing: a
+    position between grid points counts as missed by its neighbours)."""
+    g = np.arange(-error_m, error_m + 1e-9, ERROR_STEP_M)
+    cn, ce = np.meshgrid(g, g, indexing="ij")
+    c = np.column_stack([cn.ravel(), ce.ravel()])
+    c = c[np.hypot(c[:, 0], c[:, 1]) <= error_m] + np.asarray(sign_ne_m, float)
+    return c[np.hypot(*(np.asarray(stop_ne_m, float) - c).T) > ring_m - ERROR_STEP_M / 2]
+
+
+def _last_entry_m(
+    s: np.ndarray, pos_s: np.ndarray, i: int, end: int, sign: np.ndarray, creep: Creep
+) -> float:
+    """The arc length, from stop sample `i` up to sample `end`, of the last point where the
+    truth could first come within `creep.ring_m` of the sign: for every true offset `c`
+    (the sign at `sign + c` relative to the believed path, |c| <= `error_m`) that leaves
+    the stop point outside the ring, the first departure sample inside it. `s[i]` where no
+    offset enters it after the stop."""
+    if creep.error_m <= 0 or end <= i:
+        return float(s[i])
+    c, ring = missed_offsets(sign, pos_s[i], creep.ring_m, creep.error_m), creep.ring_m
+    dep = pos_s[i : end + 1]
+    near = np.hypot(*(dep - sign).T) <= ring + creep.error_m
+    if not near.any() or not len(c):
+        return float(s[i])
+    k = np.flatnonzero(near)
+    d = np.hypot(dep[k, None, 0] - c[None, :, 0], dep[k, None, 1] - c[None, :, 1])
+    inside = d <= ring
+    enters = inside.any(axis=0)
+    if not enters.any():
+        return float(s[i])
+    first = np.argmax(inside[:, enters], axis=0)  # each entering offset's first sample
+    return float(s[i + k[int(first.max())]])
 
 
 def corner_speeds(path: np.ndarray, speed_m_s: float, floor: float = 0.1) -> np.ndarray:

@@ -9,7 +9,10 @@ true speed and position."""
 from __future__ import annotations
 
 import asyncio
+import math
+from collections.abc import Awaitable, Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -32,8 +35,29 @@ SIGN = (17.2, 1.1)
 SPEED_M_S = 0.49
 
 
+Script = Callable[[Pilot, Any], Awaitable[None]]  # the pilot, the simulated vehicle
+
+
 async def _approach(seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    veh = InProcessVehicle(fitted(SimParams(seed=seed)))
+    async def script(pilot: Pilot, sim: Any) -> None:
+        p0 = np.array(pilot.estimate().pos_ned_m[:2])
+        path, stops = stops_at_signs(np.array([p0, [p0[0] + 40.0, 0.0]]), [SIGN], 3.5, 4.0)
+        creep = creep_for(MODE, [SIGN], 2.0)
+        pilot.follow(parameterise(path, SPEED_M_S, 0.5, -5.0, 0.1, stops, creep=creep))
+        while pilot.estimate().pos_ned_m[0] < 14.0:
+            await asyncio.sleep(0.05)
+        await asyncio.sleep(30.0)
+
+    return await _flight(seed, script)
+
+
+async def _flight(
+    seed: int, script: Script, fit: bool = True
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`script` flown by the agent's pilot with its PX4 settings on our vehicle fitted to
+    PX4 SIH (`fit`; else our vehicle, whose estimate is centimetres from its truth), from a
+    5 m hover: the true time, position and velocity every 0.1 s."""
+    veh = InProcessVehicle(fitted(SimParams(seed=seed)) if fit else SimParams(seed=seed))
     await veh.connect()
     assert veh.sim is not None
     sim = veh.sim
@@ -58,24 +82,20 @@ async def _approach(seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     try:
         async with pilot:
             await pilot.start(5.0)
-            p0 = np.array(pilot.estimate().pos_ned_m[:2])
-            path, stops = stops_at_signs(np.array([p0, [p0[0] + 40.0, 0.0]]), [SIGN], 3.5, 4.0)
-            creep = creep_for(MODE, [SIGN], 2.0)
-            pilot.follow(parameterise(path, SPEED_M_S, 0.5, -5.0, 0.1, stops, creep=creep))
-            while pilot.estimate().pos_ned_m[0] < 14.0:
-                await asyncio.sleep(0.05)
-            await asyncio.sleep(30.0)
+            await script(pilot, sim)
     finally:
         rec.cancel()
         await veh.close()
     return np.array(t), np.array(pos), np.array(vel)
 
 
-def _r42_margin_kph(t: np.ndarray, pos: np.ndarray, vel: np.ndarray) -> float:
+def _r42_margin_kph(
+    t: np.ndarray, pos: np.ndarray, vel: np.ndarray, sign: tuple[float, float] = SIGN
+) -> float:
     """Rule 4.2 on the truth: from the first sample within 1 m of the sign under `stopped`,
     `stopped` minus the highest true speed over the next 3 s."""
     speed = np.hypot(vel[:, 0], vel[:, 1]) * 3.6
-    dist = np.hypot(pos[:, 0] - SIGN[0], pos[:, 1] - SIGN[1])
+    dist = np.hypot(pos[:, 0] - sign[0], pos[:, 1] - sign[1])
     at = np.flatnonzero((dist <= 1.0) & (speed < MODE.stopped_kph))
     assert len(at), "the vehicle never stopped at the sign on the truth"
     k = int(at[0])
@@ -88,3 +108,43 @@ def test_a_slow_approach_creeps_into_the_stop_on_the_truth() -> None:
     # without the creep: 0.022, 0.002, 0.019 and 0.128 km/h (seed 5 of 0-7 broke it)
     assert min(margins) > 0.0, margins
     assert float(np.mean(margins)) >= 0.4, margins
+
+
+# the mapped sign 0.95 m off the true one, behind it on the way: the stop, 0.3 m from the
+# mapped sign, is 1.08 m from the true sign (outside rule 4.2's ring); the way on enters
+# the ring 0.1 m on and passes the sign at 0.6 m
+TRUE_SIGN, MAPPED_SIGN = (17.2, 1.0), (16.3, 1.3)
+
+
+def test_a_replan_in_the_departure_still_creeps_where_the_truth_may_reach_the_ring() -> None:
+    """A real-PX4 flight paused outside the true sign's ring (its mapped position and PX4's
+    estimate off), crept past the sign into the ring after its planned creep had ended, and
+    sped up: R4.2 broken on the truth. Here a route planned just after the pause (a replan:
+    the served sign is not in it, no creep) flies off at once; the pilot's departure guard
+    holds the command under the creep wherever the truth may first be reaching the ring
+    and for the rule's pause after."""
+
+    paused_true_m: list[float] = []  # the truth's distance to the true sign in the pause
+
+    async def script(pilot: Pilot, sim: Any) -> None:
+        p0 = np.array(pilot.estimate().pos_ned_m[:2])
+        way = np.array([p0, [5.0, 1.6], [40.0, 1.6]])
+        path, stops = stops_at_signs(way, [MAPPED_SIGN], 3.5, 4.0)
+        creep = creep_for(MODE, [MAPPED_SIGN], 2.0)
+        tr = parameterise(path, SPEED_M_S, 0.5, -5.0, 0.1, stops, creep=creep)
+        pilot.follow(tr)
+        t0 = pilot.traj_t0
+        while pilot.clock.now() - t0 < tr.stops[0][1] + 0.2:  # the pause is over
+            if pilot.clock.now() - t0 > tr.stops[0][0]:
+                n, e = sim.state.pos_ned_m[:2]
+                paused_true_m.append(math.dist((n, e), TRUE_SIGN))
+            await asyncio.sleep(0.05)
+        here = np.array(pilot.estimate().pos_ned_m[:2])
+        pilot.follow(parameterise(np.array([here, [40.0, 1.6]]), 0.81, 0.5, -5.0))
+        await asyncio.sleep(15.0)
+
+    t, pos, vel = run_lockstep(_flight(0, script, fit=False))[0]
+    assert min(paused_true_m) > 1.0  # the premise: the truth paused outside the ring
+    d = np.hypot(pos[:, 0] - TRUE_SIGN[0], pos[:, 1] - TRUE_SIGN[1])
+    assert d.min() < 0.9  # and then went into it
+    assert _r42_margin_kph(t, pos, vel, TRUE_SIGN) > 0.0

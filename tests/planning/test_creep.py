@@ -12,7 +12,13 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from agent.planning.route import Route, RouteSettings, creep_for, plan_route
-from agent.planning.trajectory import Creep, Trajectory, parameterise, stops_at_signs
+from agent.planning.trajectory import (
+    Creep,
+    Trajectory,
+    missed_offsets,
+    parameterise,
+    stops_at_signs,
+)
 from agent.rules import ModeRules, load_rules
 from sitl.scenario import load_scenario
 from sitl.world import Scene, TruthView
@@ -66,7 +72,10 @@ def test_a_hop_from_rest_next_to_a_sign_is_a_creep_under_stopped() -> None:
     # the tracker's cap runs from the route's start to the end of the departure's creep
     assert len(tr.creep) == 1
     a, b, cap = tr.creep[0]
-    assert a == 0.0 and tr.stops[0][1] + 3.0 <= b < tr.stops[0][1] + 4.0 and cap == c.speed_m_s
+    # this departure runs past the sign (0.5 m from it at the stop): where the truth may
+    # first reach the ring after the stop, it creeps longer (`Creep.error_m`; the property
+    # test below)
+    assert a == 0.0 and tr.stops[0][1] + 3.0 <= b < tr.stops[0][1] + 8.0 and cap == c.speed_m_s
     assert tr.creep_m_s(b + 0.2) is None
     assert tr.speed_m_s[tr.t_s > b + 3.0].max() > 0.8  # and then flies on at the route speed
 
@@ -157,3 +166,48 @@ def test_a_replan_in_a_pause_at_a_served_sign_still_creeps_off_it() -> None:
     assert tr.creep and tr.creep[0][1] >= end + 3.0
     ours = route(load_rules(CONFIG / "rules.yaml").modes["normal"]).trajectory
     assert ours.creep == () and ours.speed_m_s[(ours.t_s > end + 1.0)].max() > 0.5
+
+
+def _first_inside(tr: Trajectory, after_s: float, sign: np.ndarray, ring_m: float) -> float | None:
+    k = np.flatnonzero((tr.t_s >= after_s) & (np.hypot(*(tr.pos_ne_m - sign).T) <= ring_m))
+    return float(tr.t_s[k[0]]) if len(k) else None
+
+
+@example(via_n=24.0, via_e=1.8, off_n=0.0, off_e=0.0)  # the hop's: past the sign at 0.9 m
+@example(via_n=18.0, via_e=3.0, off_n=-0.3, off_e=0.4)  # a sharp turn round the sign
+@settings(max_examples=60, deadline=None)
+@given(
+    via_n=st.floats(17.0, 30.0),
+    via_e=st.floats(-3.0, 3.0),
+    off_n=st.floats(-0.6, 0.6),
+    off_e=st.floats(-0.6, 0.6),
+)
+def test_the_departure_creeps_wherever_the_truth_could_first_reach_the_ring(
+    via_n: float, via_e: float, off_n: float, off_e: float
+) -> None:
+    """A real-PX4 flight paused 1.08 m from the true sign (outside rule 4.2's ring), crept on
+    past it to 0.86 m after its 3 s departure creep and sped up: R4.2 broken. For every
+    true sign position within `error_m` of the mapped one that the stop point misses, the
+    planned departure must stay under the creep for the rule's pause after its first
+    sample inside that position's ring."""
+    c = _creep()
+    assert c.error_m == 1.0  # the zone (2 m) less the ring (1 m)
+    mapped = (SIGN[0] + off_n, SIGN[1] + off_e)
+    p, stops = stops_at_signs(
+        np.array([[12.0, -2.0], [via_n, via_e], [40.0, 0.0]]), [mapped], PAUSE_S, 4.0
+    )
+    creep = creep_for(PX4.modes["normal"], [mapped], 2.0)
+    assert creep is not None
+    tr = parameterise(p, 0.81, 0.5, -5.0, 0.1, stops, creep=creep)
+    if not tr.stops:
+        return
+    end = tr.stops[0][1]
+    stop_ne = tr.sample(end)[0]
+    offsets = missed_offsets(np.array(mapped), stop_ne, creep.ring_m, creep.error_m)
+    pause = 3.0
+    for sign in offsets:
+        t_in = _first_inside(tr, end, sign, creep.ring_m)
+        if t_in is None:
+            continue
+        window = (tr.t_s >= t_in) & (tr.t_s <= t_in + pause)
+        assert tr.speed_m_s[window].max() <= creep.speed_m_s + 1e-9, (sign, t_in)

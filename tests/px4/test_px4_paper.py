@@ -66,7 +66,13 @@ def test_paper_scenario_on_real_px4_judged_on_its_truth(tmp_path: Path, battery:
     assert [e["source"] for e in rec.events_of("camera_height")] == ["rangefinder"]
     assert summ["judged_by"]["rules_file"].endswith("rules-px4-sih.yaml")
     assert summ["judged_by"]["definitions"]["stopped"] == "speed_kph < 1.5"
-    assert summ["hard_violations"] == 0, summ["rules"]
+    broken = {  # named in the failure: which rule broke in which mode, by how much
+        f"{rid}/{m}": {k: v[k] for k in ("worst", "first_violation_s", "violation_s")}
+        for rid, by_mode in summ["rules"].items()
+        for m, v in by_mode.items()
+        if v["kind"] in ("hard", "map") and v["violations"]
+    }
+    assert summ["hard_violations"] == 0, broken
     rules = summ["rules"]
     modes = ["normal", "low_battery"] if battery == "low" else ["normal"]
     for rule in ("R1", "R2", "R3", "R4.1", "R4.2"):
