@@ -67,8 +67,10 @@ class RecordSink:
     def event(self, t_s: float, kind: str, **fields: Any) -> None:
         self._run("event", lambda: self.rec.event(t_s, kind, **fields))  # type: ignore[union-attr]
 
-    def plan(self, t_s: float, reason: str, mode: str, candidates: list[dict[str, Any]]) -> None:
-        self._run("plan", lambda: self.rec.plan(t_s, reason, mode, candidates))  # type: ignore[union-attr]
+    def plan(
+        self, t_s: float, reason: str, mode: str, candidates: list[dict[str, Any]], **route: Any
+    ) -> None:
+        self._run("plan", lambda: self.rec.plan(t_s, reason, mode, candidates, **route))  # type: ignore[union-attr]
 
     def costmap(self, why: str, arrays: Callable[[], dict[str, Any]]) -> None:
         """`arrays` is called on the writer thread (the snapshot's compression is slow)."""

@@ -109,8 +109,16 @@ class Recorder:
         self._events.write(json.dumps(jsonable({"t_s": t_s, "kind": kind, **fields})) + "\n")
         self._events.flush()
 
-    def plan(self, t_s: float, reason: str, mode: str, candidates: list[dict[str, Any]]) -> None:
-        obj = {"t_s": t_s, "reason": reason, "mode": mode, "candidates": candidates}
+    def plan(
+        self,
+        t_s: float,
+        reason: str,
+        mode: str,
+        candidates: list[dict[str, Any]],
+        **route: Any,
+    ) -> None:
+        """One planning round; `route`: what the chosen route was planned with (its stops)."""
+        obj = {"t_s": t_s, "reason": reason, "mode": mode, "candidates": candidates, **route}
         self._plans.write(json.dumps(jsonable(obj)) + "\n")
         self._plans.flush()
 

@@ -163,6 +163,13 @@ def test_sim_and_report_judge_by_the_rules_flown(tmp_path: Path) -> None:
         assert len(k), flag
         assert 0.2 < rec.samples[speed][k[0]] < 1.5, (flag, rec.samples[speed][k[0]])
     assert summ["rules"]["R4.2"]["normal"]["triggered"]
+    # plans.jsonl says where each route meant to stop and for which mapped sign
+    at_sign = [(p, s) for p in rec.plans for s in p["stops"] if s["sign_ne_m"] is not None]
+    assert at_sign, "a route stopped at the sign"
+    plan, stop = at_sign[0]
+    assert stop["sign_ne_m"] in plan["signs_ne_m"]  # planned with the sign not yet served
+    assert np.hypot(*np.subtract(stop["at_ne_m"], stop["sign_ne_m"])) <= 0.5 + 0.01
+    assert stop["t_s"][1] - stop["t_s"][0] >= 3.0  # rule 4.2's pause
     res = runner.invoke(app, ["report", str(out)])
     assert res.exit_code == 0, res.output
     again = json.loads((out / "summary.json").read_text())
