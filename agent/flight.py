@@ -417,7 +417,9 @@ class Flight:
         stops = [  # where the route pauses (times from its start) and the sign it pauses for
             {"t_s": [a0, b0], "at_ne_m": traj.sample(a0)[0].tolist(), "sign_ne_m": sign}
             for a0, b0 in traj.stops
-            for sign in [next((d.sign_ne_m for d in traj.departures if d.t_s == b0), None)]
+            for sign in [
+                next((d.sign_ne_m for d in traj.departures if math.isclose(d.t_s, b0)), None)
+            ]
         ]
         self.sink.plan(
             self.clock.now(), a.reason, a.mode, cands, signs_ne_m=self.signs_planned, stops=stops
