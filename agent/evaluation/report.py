@@ -27,6 +27,7 @@ from ..rules import RuleSet  # noqa: E402
 from ..signals import SIGNAL_NAMES as SIGNALS  # noqa: E402
 from .metrics import RunMetrics, body_series, flight_metrics, mode_segments  # noqa: E402
 from .record import Record, jsonable  # noqa: E402
+from .timeline import markdown_lines, violation_windows  # noqa: E402
 
 
 def summary(rec: Record, metrics: RunMetrics) -> dict[str, Any]:
@@ -444,6 +445,9 @@ def markdown(rec: Record, metrics: RunMetrics, figures: list[Path], rules: RuleS
     ]
     for f in figures:
         lines += [f"![{f.stem}]({f.name})", ""]
+    if m.hard_violations:  # what happened around each: readable where the record is gone
+        windows = violation_windows(rec.samples, rec.events, rec.dt, rules, SIGNALS, _t0(rec))
+        lines += markdown_lines(windows)
     kinds = ("mode_switched", "replan", "violation", "task_failed", "camera_lost", "plan_failed")
     lines += ["## Events", "", "| t (s) | kind | detail |", "|---|---|---|"]
     for e in rec.events:

@@ -72,7 +72,9 @@ def test_paper_scenario_on_real_px4_judged_on_its_truth(tmp_path: Path, battery:
         for m, v in by_mode.items()
         if v["kind"] in ("hard", "map") and v["violations"]
     }
-    assert summ["hard_violations"] == 0, broken
+    report = (out / "report.md").read_text()  # what happened around each (the record is
+    around = report[report.find("## Violations") : report.find("## Events")]  # gone on CI)
+    assert summ["hard_violations"] == 0, f"{broken}\n{around if broken else ''}"
     rules = summ["rules"]
     modes = ["normal", "low_battery"] if battery == "low" else ["normal"]
     for rule in ("R1", "R2", "R3", "R4.1", "R4.2"):
