@@ -35,7 +35,7 @@ from . import mission as M
 from .clock import Clock, LoopClock
 from .command_auth import CommandRejected
 from .config import AgentConfig
-from .flight import Flight, open_recorder, snapshot_later
+from .flight import Flight, make_planner, open_recorder, snapshot_later
 from .inputs import Inputs
 from .link import Vehicle, VehicleError
 from .logs import get_logger
@@ -48,6 +48,7 @@ from .record_sink import RecordSink
 from .rules import RuleSet
 from .sdnotify import Notifier
 from .signals import MapView
+from .warmup import warm_up
 from .world_model import WorldModel
 
 log = get_logger("runtime")
@@ -167,6 +168,10 @@ class Agent:
             cfg, rules, vehicle, self.clock, self.opt, self.post, self.event, self.sink,
             truth, true_state,
         )  # fmt: skip
+        # every kernel of the flight compiled (or loaded) now, not at the first frame aloft
+        self.warmup_s = warm_up(
+            cfg, rules, segmenter, lambda w: make_planner(cfg.planning.planner, w)
+        )
         self._open_record(record_dir, goal_ne_m, meta or {})
         self.inputs = Inputs(self)
 

@@ -65,6 +65,7 @@ def _camera(
     cfg = load_config(config)
     scene = Scene(load_scenario(scenario_path(scenario)))
     cam = SimCamera(scene, cfg.camera, pose, clock)
+    cam.warm_up()  # compiled before it serves: the first frame must not stall the vehicle
     server = MjpegServer(cam.next_frame, port=port, fps=fps).start()
     print(f"simulated camera ({scene.scenario.name}): {server.url}", flush=True)
     return server

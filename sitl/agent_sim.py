@@ -85,6 +85,16 @@ class ScoredSegmenter:
                 self._pending = [f for f in self._pending if not f.done() or f.exception()]
         return probs
 
+    def warm_up(self) -> None:
+        """Compile the scorer's kernel now (on the read-only frames it is handed in flight),
+        and the camera's renderer: the harness's compilation must not stall the agent's
+        loop aloft either (`agent.warmup`)."""
+        self.camera.warm_up()
+        labels = tuple(RAY_LABELS)
+        probs = np.zeros((4, 4, len(labels)), np.float32)
+        probs.flags.writeable = False
+        SegmentationScore(labels).add(probs, np.zeros((4, 4), np.uint8), labels)
+
     def _wait(self) -> None:
         pending, self._pending = self._pending, []
         for f in pending:
@@ -273,6 +283,7 @@ async def fly_agent(
         (f.start_s, f.start_s + f.duration_s) for f in sc.faults if f.kind == "perception_crash"
     ]
     scored = ScoredSegmenter(segmenter or colour_segmenter(cfg), camera)
+    scored.warm_up()
     seg: Segmenter = scored
     if crashes:
         seg = CrashingSegmenter(seg, crashes)

@@ -44,6 +44,7 @@ class SimCamera:
         self.rng = np.random.default_rng(seed)
         self.frames = self.dropped = 0
         self.raycast = _raycaster(scene, cfg, seed) if cam.renderer == "raycast" else None
+        self._cfg, self._seed = cfg, seed
         self.last_labels: np.ndarray | None = None  # raycast: the truth labels of the frame
         self.last_image: np.ndarray | None = None
         self._last: tuple[float, Pose] | None = None
@@ -82,6 +83,20 @@ class SimCamera:
             self.rng,
         )
 
+    def warm_up(self) -> None:
+        """Compile the renderer's kernels now, on a throwaway renderer (this camera's noise
+        draws stay untouched, so its frames are the same): the first frame aloft compiled
+        them while the agent flew real PX4 in the same process (a 5.8 s stall, 2026-12-22).
+        Once per process."""
+        global _warmed
+        if self.raycast is None or _warmed:
+            return
+        sc = self.scene.scenario
+        n, e = sc.start_ne_m
+        r = _raycaster(self.scene, self._cfg, self._seed)
+        r.render(n, e, -sc.altitude_m, 0.0, (0.5, 0.0, 0.0))
+        _warmed = True
+
     def truth_of(self, image: np.ndarray) -> np.ndarray | None:
         """The truth labels of `image` if it is the last frame this camera rendered."""
         img, labels = self.last_image, self.last_labels
@@ -100,6 +115,9 @@ class SimCamera:
             (p.east_m - q.east_m) / dt,
             (p.down_m - q.down_m) / dt,
         )
+
+
+_warmed = False  # this process's renderer kernels are compiled or loaded
 
 
 def _raycaster(scene: Scene, cfg: CameraConfig, seed: int) -> RaycastRenderer:

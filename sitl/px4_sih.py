@@ -485,6 +485,7 @@ async def _fly(
     vehicle = MavsdkVehicle(cfg.vehicle.connection_url, connect_timeout_s=60)
     await vehicle.connect()
     scored = ScoredSegmenter(make_segmenter(cfg), camera)
+    scored.warm_up()  # before the agent's own warm-up (`Agent`): nothing compiles aloft
     agent = Agent(
         cfg,
         rules,
