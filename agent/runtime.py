@@ -169,6 +169,7 @@ class Agent:
             truth, true_state,
         )  # fmt: skip
         # every kernel of the flight compiled (or loaded) now, not at the first frame aloft
+        self.notifier.status("warming up: compiling or loading the kernels")
         self.warmup_s = warm_up(
             cfg, rules, segmenter, lambda w: make_planner(cfg.planning.planner, w)
         )

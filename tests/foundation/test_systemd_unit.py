@@ -28,6 +28,10 @@ def test_unit_has_the_service_contract() -> None:
     assert s["ProtectSystem"] == "strict" and s["ReadWritePaths"] == "/var/lib/safenav"
     assert s["CapabilityBoundingSet"] == ""
     assert "safenav run" in s["ExecStart"]
+    # the kernels' cache survives restarts where the service may write (a read-only install
+    # would compile every kernel at every start)
+    assert s["Environment"] == "NUMBA_CACHE_DIR=/var/cache/safenav/numba"
+    assert s["CacheDirectory"] == "safenav"
 
 
 @pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="no systemd-analyze here")
