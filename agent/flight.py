@@ -183,6 +183,7 @@ class Flight:
         self.pilot.on_fresh = lambda: post(M.EstimateFresh())
         self.pilot.on_route_end = self._route_end
         self.pilot.on_px4_took = lambda mode, why: post(M.PX4TookControl(mode, why))
+        self.pilot.on_watchdog = lambda why: publish("watchdog_hold", reason=why)
         self.pilot.on_landed = lambda detail: post(M.Landed(detail))
         self.sig_params = params_for(rules.modes[NORMAL].stopped_kph)
         self.deriver = SignalDeriver(self.world.view, self.sig_params)

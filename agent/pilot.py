@@ -126,6 +126,8 @@ class Pilot:
         self.setpoint_guard: Callable[[Estimate, VelocitySetpoint], VelocitySetpoint] | None = None
         # the agent's hooks (None: the blocking forms raise into their caller instead)
         self.on_stale: Callable[[float], None] | None = None
+        self.on_watchdog: Callable[[str], None] | None = None  # the watchdog held PX4
+        self.watchdog_holds = 0
         self.on_fresh: Callable[[], None] | None = None
         self.on_route_end: Callable[[float], None] | None = None  # distance off the end
         self.on_px4_took: Callable[[str, str], None] | None = None
@@ -215,6 +217,10 @@ class Pilot:
                 and prev.flight_mode == "OFFBOARD"
                 and st.flight_mode != "OFFBOARD"
             ):
+                tripped = getattr(self.vehicle, "watchdog_tripped", None)
+                if tripped is not None and st.flight_mode == "HOLD":
+                    self._watchdog_held(tripped)
+                    continue
                 reason = self.texts[-1].text if self.texts else "no status text"
                 self._took = PX4TookControl(st.flight_mode, reason)
                 self.commanding = False
@@ -224,6 +230,24 @@ class Pilot:
                 if self.on_px4_took is not None:
                     self.on_px4_took(st.flight_mode, reason)
                 self._fail(self._took)
+
+    def _watchdog_held(self, why: str) -> None:
+        """The adapter's watchdog put PX4 in HOLD (the loop stalled, no setpoint for its
+        timeout): the agent's own hold, not PX4 taking control. Handled as a stale state:
+        PX4 holds until the state is fresh again, then the mission resumes offboard. A
+        fresh-checkout flight that compiled kernels aloft stalled 5.8 s, and the agent read
+        its own watchdog's HOLD as PX4 taking control and stopped there for good."""
+        stalled_s = self.clock.now() - self.last_control_t
+        self.commanding = False
+        self._command = None
+        self.vehicle.stop_watchdog()
+        self.watchdog_holds += 1
+        log.error("the watchdog held the vehicle: the control loop stalled", reason=why)
+        if self.on_watchdog is not None:
+            self.on_watchdog(why)
+        if self.on_stale is None:  # the blocking forms: `fly` and `hover` raise it
+            self._fail(StaleHold(f"watchdog held the vehicle: {why}"))
+        self._on_stale(stalled_s)
 
     async def _watch_texts(self) -> None:
         async for t in self.vehicle.status_texts():

@@ -101,6 +101,32 @@ async def test_stalled_event_loop_leads_to_hold(sim, vehicle):
         assert t_hold - t_stall < 0.5 + 0.3  # watchdog 0.5 s, plus command latency
 
 
+async def test_the_watchdogs_hold_is_a_stale_hold_and_the_agent_resumes(sim, vehicle):
+    """The agent's own watchdog put PX4 in HOLD: not PX4 taking control (the agent read it
+    so on real PX4 after a 5.8 s stall and stopped there for good), but a stale-state hold
+    the mission ends once the state is fresh again."""
+    calls: list[tuple[str, object]] = []
+    async with make_pilot(vehicle) as pilot:
+        pilot.on_stale = lambda age: calls.append(("stale", age))
+        pilot.on_fresh = lambda: calls.append(("fresh", None))
+        pilot.on_px4_took = lambda mode, why: calls.append(("px4", mode))
+        pilot.on_watchdog = lambda why: calls.append(("watchdog", why))
+        await pilot.start(3.0)
+        await pilot.hover(0.5)
+        time.sleep(1.5)  # the whole event loop hangs; the watchdog thread holds the vehicle
+        await asyncio.sleep(0.6)  # the loop runs again: PX4's HOLD reported, the state fresh
+        kinds = [k for k, _ in calls]
+        assert "px4" not in kinds and pilot._took is None, calls
+        # stale and the watchdog's hold in either order (whichever task runs first), then fresh
+        assert sorted(kinds[:2]) == ["stale", "watchdog"] and kinds[2] == "fresh", calls
+        assert dict(calls)["stale"] >= 1.4  # the stall's length: no setpoint for that long
+        assert not pilot.commanding and pilot.watchdog_holds == 1
+        assert sim.sim.mode.name == "HOLD"
+        await pilot.resume_offboard()  # what the mission does after `resume_after_s`
+        assert sim.sim.mode.name == "OFFBOARD" and pilot.commanding
+        await pilot.hover(0.5)
+
+
 @pytest.mark.parametrize("sim_params", [SimParams(faults=[Fault("nan_telemetry", 12.0, 2.0)])])
 async def test_nan_telemetry_is_rejected_and_a_stale_estimate_holds(sim, vehicle):
     async with make_pilot(vehicle) as pilot:
