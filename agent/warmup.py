@@ -68,6 +68,8 @@ def warm_up(
     """Run the flight's pipeline once on a throwaway map (and a throwaway planner: the
     flight's own keeps its tree between plans); returns the seconds it took. Once per kind
     of segmenter and planner in a process: a campaign worker's later flights skip it."""
+    while hasattr(segmenter, "inner"):  # a harness's wrapper (scoring, fault injection)
+        segmenter = getattr(segmenter, "inner")  # noqa: B009
     key = (type(segmenter), cfg.planning.planner)
     if key in _done:
         return 0.0

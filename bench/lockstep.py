@@ -3,9 +3,9 @@
 screening, monitors, perception on the ray-cast camera, the recorder), and by the older
 harness (`fly_scenario`: the pilot with rendering, colour segmentation and mapping only).
 
-A process pays once for numba's start-up and for loading the planner's compiled kernels
-from its disk cache (what the agent's `warm_up` does before take-off): timed on its own as
-`kernel_load_s`, before the flights, so each flight's wall time is that of a flight in a
+A process pays once for numba's start-up and for loading the agent's compiled kernels from
+their disk cache (`agent.warmup.warm_up`, what the agent does before take-off): timed on its
+own as `kernel_load_s`, before the flights, so each flight's wall time is that of a flight in a
 campaign worker. The same fixed workload is timed before and after the flights
 (`machine_ms`): this machine runs it at two speeds, hours apart, and a speed-up only
 compares with one measured at the same `machine_ms`."""
@@ -21,10 +21,11 @@ from typing import Any, TypeVar
 import numpy as np
 
 from agent.config import load_config
+from agent.flight import make_planner
 from agent.logs import configure_logging
-from agent.planning.rrtx import warm_up
 from agent.rules import load_rules
-from sitl.agent_sim import fly_lockstep
+from agent.warmup import warm_up
+from sitl.agent_sim import colour_segmenter, fly_lockstep
 from sitl.lockstep_flight import fly_scenario
 from sitl.scenario import load_scenario, scenario_path
 
@@ -61,7 +62,8 @@ def run(
     sc = load_scenario(scenario_path(scenario))
     before = machine_ms()
     t0 = time.perf_counter()
-    warm_up()
+    seg = colour_segmenter(cfg)
+    warm_up(cfg, rules, seg, lambda w: make_planner(cfg.planning.planner, w))
     kernel_load_s = time.perf_counter() - t0
     agent = [_after_collection(fly_lockstep, sc, cfg, rules) for _ in range(runs)]
     after = machine_ms()
