@@ -129,6 +129,41 @@ def test_a_crashed_task_is_restarted(tmp_path: Path) -> None:
     _check_flight(tmp_path)
 
 
+def test_a_stalled_control_loop_is_held_by_the_watchdog_then_the_flight_goes_on(
+    tmp_path: Path,
+) -> None:
+    """The control loop stalls 1.5 s in the air (a real-PX4 flight's stalled 5.8 s compiling
+    kernels): the watchdog puts PX4 in HOLD, the agent holds as for a stale state, resumes
+    offboard once the state is fresh and reaches the goal. It read the watchdog's HOLD as
+    PX4 taking control, and hovered in HOLD until the mission's end."""
+    stalled: list[float] = []
+
+    def setup(agent: Any, veh: Any) -> None:
+        pilot = agent.pilot
+        real = pilot._command_step
+
+        async def step(cmd: Any, est: Any) -> None:
+            if not stalled and agent.world.frames > 20:
+                stalled.append(agent.clock.now())
+                await agent.clock.sleep(1.5)  # no setpoint for 1.5 s: the watchdog's 0.5 s
+            await real(cmd, est)
+
+        pilot._command_step = step
+
+    fly_lockstep(_scenario("short"), CFG, RULES, record_dir=tmp_path, setup=setup)
+    rec = load_record(tmp_path)
+    assert stalled
+    (wd,) = rec.events_of("watchdog_hold")
+    assert "no setpoint from the control loop" in wd["reason"]
+    assert not rec.events_of("px4_took_control")
+    holds = [e for e in rec.events_of("hold") if e["cause"] == "estimate"]
+    assert len(holds) == 1 and 0 <= holds[0]["t_s"] - stalled[0] < 1.0
+    assert any(
+        e["to_phase"] == "fly" and e["t_s"] > holds[0]["t_s"] for e in rec.events_of("phase")
+    )
+    _check_flight(tmp_path)
+
+
 def test_noisy_battery_switches_once(tmp_path: Path) -> None:
     sc = _scenario("short")
     sc = sc.model_copy(update={"battery": sc.battery.model_copy(update={"noise_percent": 1.5})})
