@@ -131,6 +131,8 @@ def rescreen(
     hidden = HiddenSigns(view, served, 1.5)
     if new_signs(hidden.stop_signs, signs_planned):
         return "a stop sign came into view"
+    if stale_stops(traj, t_rel_s, hidden.stop_signs):
+        return "a stop sign's mapped position moved away from its stop"
     rest = dataclasses.replace(
         traj,
         t_s=traj.t_s[k:] - traj.t_s[k],
@@ -157,6 +159,31 @@ def rescreen(
 
 
 SAME_SIGN_M = 1.0  # a mapped sign's position jitters by a cell or two between frames
+# a stop planned within 0.5 m of its sign (`stops_at_signs`) that is now farther than this
+# from the sign as mapped: the pause would not count as at the sign (rule 4.2's 1 m, less
+# the estimate's drift in a pause)
+MOVED_STOP_M = 0.8
+
+
+def stale_stops(traj: Any, t_rel_s: float, signs: Any) -> list[tuple[float, float]]:
+    """The stop points still ahead (their pause not begun) whose sign, as mapped now, has
+    moved more than `MOVED_STOP_M` from them. A sign's mapped position moved 0.8 m between
+    the plan and the pause of a real-PX4 flight; the vehicle paused 1.2-1.5 m from it, the
+    belief never counted the sign served, and a later replan planned a second stop behind
+    the vehicle, creeping on the sidewalk for 8 s (R3 broken on SIH's truth)."""
+    pts = np.asarray(list(signs), float).reshape(-1, 2)
+    if not len(pts):
+        return []
+    out = []
+    for a, _ in traj.stops:
+        if a <= t_rel_s:
+            continue
+        p = traj.sample(a)[0]
+        d = np.hypot(*(pts - p).T)
+        k = int(np.argmin(d))
+        if MOVED_STOP_M < d[k] <= SAME_SIGN_M + MOVED_STOP_M:  # its sign, moved (not another)
+            out.append((float(p[0]), float(p[1])))
+    return out
 
 
 def new_signs(signs: Any, planned: tuple[tuple[float, float], ...]) -> list[tuple[float, float]]:

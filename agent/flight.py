@@ -184,6 +184,7 @@ class Flight:
         self.pilot.on_route_end = self._route_end
         self.pilot.on_px4_took = lambda mode, why: post(M.PX4TookControl(mode, why))
         self.pilot.on_watchdog = lambda why: publish("watchdog_hold", reason=why)
+        self.pilot.on_paused = self._paused
         self.pilot.on_landed = lambda detail: post(M.Landed(detail))
         self.sig_params = params_for(rules.modes[NORMAL].stopped_kph)
         self.deriver = SignalDeriver(self.world.view, self.sig_params)
@@ -256,6 +257,12 @@ class Flight:
             return
         self.start_monitors()
         self.post(M.Airborne())
+
+    def _paused(self, sign_ne_m: tuple[float, float]) -> None:
+        """The pilot held a planned pause for the sign at `sign_ne_m` (as planned): served,
+        also where the mapped sign has since moved (`SignalDeriver.serve`)."""
+        self.deriver.serve(sign_ne_m)
+        self.publish("sign_served", sign_ne_m=[round(v, 3) for v in sign_ne_m])
 
     def _route_end(self, off_m: float) -> None:
         goal = self.goal_ne_m

@@ -127,6 +127,7 @@ class Pilot:
         # the agent's hooks (None: the blocking forms raise into their caller instead)
         self.on_stale: Callable[[float], None] | None = None
         self.on_watchdog: Callable[[str], None] | None = None  # the watchdog held PX4
+        self.on_paused: Callable[[tuple[float, float]], None] | None = None  # at a sign
         self.watchdog_holds = 0
         self.on_fresh: Callable[[], None] | None = None
         self.on_route_end: Callable[[float], None] | None = None  # distance off the end
@@ -333,6 +334,8 @@ class Pilot:
                 self._departed.append(dep.sign_ne_m)
                 stop_ne_m = (est.pos_ned_m[0], est.pos_ned_m[1])
                 self.departures.append(DepartureGuard(dep, stop_ne_m, now))
+                if self.on_paused is not None:
+                    self.on_paused(dep.sign_ne_m)
         await self._send(self._guard_departures(now, est, sp), est)
         if t_rel >= traj.duration_s:
             off = float(np.linalg.norm(traj.end_ne_m - np.array(est.pos_ned_m[:2])))

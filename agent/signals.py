@@ -75,6 +75,14 @@ class SignalDeriver:
         self.served: list[tuple[float, float]] = []
         self._last: dict[str, float] = {}  # each label's value at the last seen cell
 
+    def serve(self, sign_ne_m: tuple[float, float]) -> None:
+        """Count the sign at `sign_ne_m` served: the vehicle held a planned pause for it,
+        even where the sign's mapped position has since moved out of `at_stop_m` of where
+        it paused (then the belief's `at_stop` never fired, and a later route stopped for
+        the same sign again, behind the vehicle)."""
+        if not self._is_served(*sign_ne_m):
+            self.served.append((float(sign_ne_m[0]), float(sign_ne_m[1])))
+
     def _is_served(self, sn: float, se: float) -> bool:
         r = 1.5 * self.p.at_stop_m
         return any(math.hypot(sn - a, se - b) <= r for a, b in self.served)

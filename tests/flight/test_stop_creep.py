@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 
 from agent.clock import LoopClock
 from agent.control import Shield, ShieldLimits, TrackerGains
@@ -125,8 +126,10 @@ def test_a_replan_in_the_departure_still_creeps_where_the_truth_may_reach_the_ri
     and for the rule's pause after."""
 
     paused_true_m: list[float] = []  # the truth's distance to the true sign in the pause
+    served: list[tuple[float, float]] = []  # the pilot's word: a planned pause was held
 
     async def script(pilot: Pilot, sim: Any) -> None:
+        pilot.on_paused = served.append
         p0 = np.array(pilot.estimate().pos_ned_m[:2])
         way = np.array([p0, [5.0, 1.6], [40.0, 1.6]])
         path, stops = stops_at_signs(way, [MAPPED_SIGN], 3.5, 4.0)
@@ -148,3 +151,6 @@ def test_a_replan_in_the_departure_still_creeps_where_the_truth_may_reach_the_ri
     d = np.hypot(pos[:, 0] - TRUE_SIGN[0], pos[:, 1] - TRUE_SIGN[1])
     assert d.min() < 0.9  # and then went into it
     assert _r42_margin_kph(t, pos, vel, TRUE_SIGN) > 0.0
+    # the held pause serves its sign as planned (`Flight` tells the signal deriver), so no
+    # later route stops for it again where its mapped position has moved
+    assert served == [pytest.approx(MAPPED_SIGN)]

@@ -57,3 +57,24 @@ def test_stop_signs_are_tracked_by_position_not_count():
     assert new_signs([(17.3, 1.1), (17.45, 0.75)], planned) == []  # the same sign, jittering
     # one sign left the view and another came in: the count is equal, the identity is not
     assert new_signs([(30.0, -4.0)], planned) == [(30.0, -4.0)]
+
+
+def test_a_stop_whose_sign_moved_in_the_map_is_stale():
+    """A real-PX4 flight: its sign's mapped position moved 0.8 m (17.62, 0.0 -> 17.38, 0.75)
+    between the plan and the pause, the vehicle paused 1.2-1.5 m from it, and the belief
+    never counted the sign served. A stop still ahead that is more than 0.8 m from its
+    sign as mapped now asks for a replan; jitter, another sign and a stop begun do not."""
+    from agent.assurance import stale_stops
+    from agent.planning.route import stops_at_signs
+    from agent.planning.trajectory import parameterise
+
+    path, stops = stops_at_signs(np.array([[9.0, -3.0], [20.0, 0.6]]), [(17.62, 0.0)], 3.5)
+    traj = parameterise(path, 1.0, 0.5, -5.0, stops=stops)
+    ((a, _b),) = traj.stops
+    stop = tuple(traj.sample(a)[0])
+    assert math.dist(stop, (17.62, 0.0)) <= 0.5
+    assert stale_stops(traj, 0.0, [(17.38, 0.75)]) == [pytest.approx(stop)]
+    assert stale_stops(traj, 0.0, [(17.7, 0.1)]) == []  # jitter
+    assert stale_stops(traj, 0.0, [(30.0, -4.0)]) == []  # another sign, far from this stop
+    assert stale_stops(traj, a + 0.1, [(17.38, 0.75)]) == []  # the pause has begun
+    assert stale_stops(traj, 0.0, []) == []

@@ -153,3 +153,23 @@ def test_an_obligation_no_route_can_meet_any_more_does_not_ground_the_vehicle() 
         cost, 0.25, (-5.0, -10.0), view, RULES, start, goal, settings, history=past(2)
     )
     assert "screened from now" not in open_.screening.best.note and not open_.history_lost
+
+
+def test_a_sign_served_by_a_held_pause_asks_for_no_second_stop(stop_view):
+    """The pilot held a planned pause for the sign as planned; the map has since moved the
+    sign 0.8 m, out of 1 m of where the vehicle paused: still served, so `stop_obs` stays 0
+    and routes hide it (a second stop behind the vehicle crept 8 s on the sidewalk)."""
+    from agent.signals import SignalDeriver
+
+    class Moved:
+        stop_signs = [(15.8, 1.0)]  # mapped 0.8 m from where the pause was planned
+
+        def __getattr__(self, name):
+            return getattr(stop_view, name)
+
+    d = SignalDeriver(Moved())
+    assert d.step(14.0, 0.0, 0.5, 0.0)["stop_obs"] == 1.0  # ahead, unserved
+    d.serve((15.0, 1.0))
+    d.serve((15.1, 1.0))  # the same sign twice: served once
+    assert d.served == [(15.0, 1.0)]
+    assert d.step(14.0, 0.0, 0.5, 0.0)["stop_obs"] == 0.0

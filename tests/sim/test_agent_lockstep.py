@@ -5,6 +5,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from agent.config import load_config
@@ -324,3 +325,45 @@ def test_px4s_own_battery_warning_switches_the_mode(tmp_path: Path) -> None:
     summ = write_report(load_record(tmp_path), RULES)
     (sw,) = summ["mode_switches"]
     assert sw["reason"] == "PX4 battery warning" and sw["to"] == "low_battery", sw
+
+
+def test_a_stop_sign_that_moves_in_the_map_before_its_pause_is_replanned_to(
+    tmp_path: Path,
+) -> None:
+    """A real-PX4 flight: the sign's mapped position moved 0.8 m after the route's stop was
+    planned; the vehicle paused at the old stop, 1.2-1.5 m from the sign as mapped, the
+    belief never counted it served, and a later route stopped for it again behind the
+    vehicle, on the sidewalk. Here the map moves the sign 0.85 m once a route stops for it:
+    the route is replanned to stop by the sign as mapped now, and the belief serves it."""
+    from agent.mapping.view import BeliefView
+
+    moved = (15.0, 1.85)  # the sign is at (15, 1): 0.85 m, the same sign to `new_signs`
+    state: dict[str, Any] = {}
+
+    def setup(agent: Any, veh: Any) -> None:
+        world = agent.world
+        real = world.observe
+
+        def observe(*a: Any, **k: Any) -> Any:
+            win = real(*a, **k)
+            route = agent.flight.route
+            if "at" not in state and route is not None and route.trajectory.stops:
+                state["at"] = agent.clock.now()
+            if "at" in state and world.view.stop_signs:
+                world.view = BeliefView(world.cmap, world.sgrid.snapshot(), [moved])
+            return win
+
+        world.observe = observe
+
+    fly_lockstep(_scenario("stop"), CFG, RULES, record_dir=tmp_path, setup=setup)
+    rec = load_record(tmp_path)
+    reasons = [e["reason"] for e in rec.events_of("replan")]
+    assert "a stop sign's mapped position moved away from its stop" in reasons, reasons
+    last = [p for p in rec.plans if p.get("stops")][-1]
+    (stop,) = last["stops"]
+    assert np.hypot(*(np.array(stop["at_ne_m"]) - moved)) <= 0.55  # pulled to 0.5 m of it
+    at = rec.samples["at_stop"] > 0.5  # the belief's: the pause counted at the moved sign
+    assert at.any()
+    k = int(np.flatnonzero(at)[0])
+    pos = np.array([rec.samples["north_m"][k], rec.samples["east_m"][k]])
+    assert np.hypot(*(pos - moved)) <= 1.0
