@@ -50,7 +50,9 @@ def summarise(rec_dir: Path) -> dict[str, Any]:
     heights = [e["source"] for e in rec.events_of("camera_height")]
     return {
         "record": str(rec_dir),
-        "px4_battery": summ.get("px4_battery"),
+        # `sim --px4` writes it into summary.json; a report rewritten later reads the meta
+        "px4_battery": summ.get("px4_battery")
+        or ("low" if rec.meta.get("px4", {}).get("low_battery_case") else "normal"),
         "goal_reached": summ["goal_reached"],
         "duration_s": summ["duration_s"],
         "hard_violations": summ["hard_violations"],
