@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from agent.evaluation import load_record
+from bench import emit
 from sitl.px4_sih import default_launcher
 
 AIRBORNE_M = 1.0  # true height above which a sample counts as in the air
@@ -104,10 +105,7 @@ def main(argv: list[str] | None = None) -> None:
         "machine": f"{platform.machine()}, {platform.processor() or 'cpu'}",
         "flights": rows,
     }
-    text = json.dumps(result, indent=1)
-    if a.json:
-        a.json.write_text(text + "\n")
-    print(text)
+    emit(result, a.json)
 
 
 if __name__ == "__main__":

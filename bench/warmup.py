@@ -17,6 +17,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from bench import emit
+
 START = """
 import json, time
 t0 = time.perf_counter()
@@ -59,10 +61,7 @@ def main(argv: list[str] | None = None) -> None:
         "cold": cold,
         "warm": warm,
     }
-    text = json.dumps(result, indent=1)
-    if a.json:
-        a.json.write_text(text + "\n")
-    print(text)
+    emit(result, a.json)
 
 
 if __name__ == "__main__":
