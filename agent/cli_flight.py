@@ -207,7 +207,7 @@ def sim(
         except (FileNotFoundError, ValueError, RuntimeError) as e:
             typer.echo(f"error: {e}", err=True)
             raise typer.Exit(2) from None
-        extra: dict[str, Any] = {"px4": str(px4), "px4_battery": px4_battery}
+        extra: dict[str, Any] = {}  # `px4`, `px4_battery`: from the record (`write_report`)
     elif lockstep:
         from sitl.agent_sim import fly_lockstep
 

@@ -473,6 +473,10 @@ def write_report(
     metrics = flight_metrics(rec.samples, rec.events, rec.dt, rules, SIGNALS, t0, cmap)  # type: ignore[arg-type]
     summ = summary(rec, metrics)
     summ["judged_by"] = {"rules_file": rules.path, "definitions": dict(rules.definitions)}
+    px4 = rec.meta.get("px4")
+    if isinstance(px4, dict) and "launcher" in px4:  # a real-PX4 flight (`sim --px4`)
+        summ["px4"] = px4["launcher"]
+        summ["px4_battery"] = "low" if px4.get("low_battery_case") else "normal"
     figs: list[Path] = []
     if figures and len(rec) > 2:
         figs = [

@@ -98,3 +98,21 @@ def test_the_report_has_the_window_only_when_a_hard_rule_broke(tmp_path) -> None
     samples["true_sidewalk"] = samples["sidewalk"]
     md = markdown(rec, flight_metrics(samples, events, DT, rules, NAMES, 50.0), [], rules)
     assert "## Violations" not in md
+
+
+def test_a_report_rewritten_from_a_px4_record_keeps_its_battery_case(tmp_path) -> None:
+    """`safenav report` on a `sim --px4` record wrote a summary without `px4_battery` (the
+    CLI added it after the report): now the report reads it from the record's meta."""
+    from agent.evaluation.record import Record
+    from agent.evaluation.report import write_report
+
+    rules = load_rules("config/rules.yaml")
+    samples, events = _trace()
+    px4 = {"launcher": "/x/run-px4-sih", "low_battery_case": True}
+    rec = Record(tmp_path, DT, samples, events, [], {"clock_t0_s": 50.0, "px4": px4})
+    summ = write_report(rec, rules, tmp_path, figures=False)
+    assert (summ["px4"], summ["px4_battery"]) == ("/x/run-px4-sih", "low")
+    rec.meta["px4"]["low_battery_case"] = False
+    assert write_report(rec, rules, tmp_path, figures=False)["px4_battery"] == "normal"
+    rec.meta.pop("px4")
+    assert "px4_battery" not in write_report(rec, rules, tmp_path, figures=False)

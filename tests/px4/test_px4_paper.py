@@ -34,6 +34,7 @@ def test_paper_scenario_on_real_px4_judged_on_its_truth(tmp_path: Path, battery:
     rec = load_record(out)
     # judged on PX4's ground truth (SIH), recorded beside the agent's belief
     assert summ["signal_source"] == "truth"
+    assert summ["px4_battery"] == battery
     for col in ("true_north_m", "true_east_m", "true_speed_kph", "true_dist_o_m"):
         assert col in rec.samples, col
     assert rec.meta["px4"]["truth"] == "SIH HIL_STATE_QUATERNION"
