@@ -367,3 +367,21 @@ def test_a_stop_sign_that_moves_in_the_map_before_its_pause_is_replanned_to(
     k = int(np.flatnonzero(at)[0])
     pos = np.array([rec.samples["north_m"][k], rec.samples["east_m"][k]])
     assert np.hypot(*(pos - moved)) <= 1.0
+
+
+def test_a_held_pause_at_a_sign_serves_it_in_the_flight(tmp_path: Path) -> None:
+    """The fitted vehicle with PX4's rules (whose stops creep, so the pilot reports each
+    held pause): the flight serves the sign as planned (`sign_served`), so a later route
+    would not stop for it again wherever the map moves it."""
+    rules = load_rules("config/rules-px4-sih.yaml")
+    served: list[Any] = []
+
+    def setup(agent: Any, veh: Any) -> None:
+        served.append(agent.flight.deriver.served)  # the deriver's own list, read after
+
+    sc = _scenario("stop", vehicle="px4_fit")
+    fly_lockstep(sc, CFG, rules, record_dir=tmp_path, setup=setup)
+    rec = load_record(tmp_path)
+    (ev,) = rec.events_of("sign_served")
+    assert np.hypot(ev["sign_ne_m"][0] - 15.0, ev["sign_ne_m"][1] - 1.0) < 1.0
+    assert any(np.hypot(n - ev["sign_ne_m"][0], e - ev["sign_ne_m"][1]) < 1.5 for n, e in served[0])
