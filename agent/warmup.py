@@ -20,10 +20,10 @@ import numpy as np
 from .assurance import MonitorParams, RuleMonitors
 from .config import AgentConfig
 from .control import ShieldLimits
+from .flight import ROUTE_SPEED_OF_CAP
 from .logs import get_logger
 from .mapping.camera_model import Pose
 from .perception.segmenter import Segmenter
-from .planning import rrtx
 from .planning.problem import Planner, PlanningError
 from .planning.route import RouteSettings, plan_route
 from .planning.trajectory import parameterise
@@ -74,10 +74,9 @@ def warm_up(
     if key in _done:
         return 0.0
     t0 = time.perf_counter()
-    rrtx.warm_up()
     for name, mode in rules.modes.items():
         world = WorldModel(cfg, rules, name)
-        planner = make_planner(world)
+        planner = make_planner(world)  # the tree planner's warms its own kernels
         g = world.grid
         n0 = g.origin_n_m + g.rows * g.resolution_m / 2
         e0 = g.origin_e_m + g.cols * g.resolution_m / 2
@@ -110,10 +109,10 @@ def warm_up(
             monitors.update(deriver.step(n0 + 0.1 * k, e0, 0.5, 0.0))
         monitors.finish()
         limits = ShieldLimits.for_vehicle(mode.speed_limit_kph, cfg.vehicle.speed_error_fraction)
-        settings = RouteSettings(limits.max_horizontal_m_s * 0.9, -alt, dt_s=cfg.rates.monitor_dt_s)
+        speed = limits.max_horizontal_m_s * ROUTE_SPEED_OF_CAP
+        settings = RouteSettings(speed, -alt, dt_s=cfg.rates.monitor_dt_s)
         cm = world.cmap
         origin = (cm.spec.origin_n_m, cm.spec.origin_e_m)
-        signs = list(view.stop_signs)
         goal = (n0 + 12.0, e0 + 3.0)
         try:
             plan_route(cm.cost, cm.spec.resolution_m, origin, view, mode, (n0, e0), goal,
@@ -122,7 +121,6 @@ def warm_up(
             log.debug("warm-up plan failed", error=str(e))
         traj = parameterise(np.array([(n0, e0), goal]), settings.speed_m_s, 0.5, -alt)
         signals_along(traj, view, params_for(mode.stopped_kph, optimistic=True))
-        log.debug("warm-up mode done", mode=name, signs=len(signs))
     _done.add(key)
     took = time.perf_counter() - t0
     log.info("kernels warmed up", seconds=round(took, 2))
